@@ -1,0 +1,47 @@
+"""Shared fixtures. GPU tests are marked `gpu` and skipped only where jax sees no GPU."""
+
+import os
+
+os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+
+import jax
+import numpy as np
+import pytest
+
+
+def _has_gpu() -> bool:
+    try:
+        return len(jax.devices("gpu")) > 0
+    except RuntimeError:
+        return False
+
+
+def pytest_collection_modifyitems(config, items):
+    if _has_gpu():
+        return
+    skip_gpu = pytest.mark.skip(reason="needs a GPU (run on the device machine)")
+    for item in items:
+        if "gpu" in item.keywords:
+            item.add_marker(skip_gpu)
+
+
+def anomaly_datasets():
+    """(name, x, is_outlier) for parity tests: planted-outlier mixtures and two real sets."""
+    from sklearn.datasets import load_breast_cancer, load_wine
+
+    rng = np.random.default_rng(0)
+    sets = []
+    inliers = np.concatenate([rng.normal(0, 1, (450, 6)), rng.normal(5, 1, (450, 6))])
+    outliers = rng.uniform(-6, 11, (100, 6))
+    sets.append(("mixture", np.concatenate([inliers, outliers]), np.r_[np.zeros(900), np.ones(100)]))
+    data = load_breast_cancer()
+    x, y = data.data, data.target  # 1 = benign (inlier class)
+    keep = np.r_[np.flatnonzero(y == 1), np.flatnonzero(y == 0)[:40]]
+    x = (x[keep] - x[keep].mean(0)) / x[keep].std(0)
+    sets.append(("breast_cancer", x, (y[keep] == 0).astype(float)))
+    data = load_wine()
+    x, y = data.data, data.target
+    keep = np.r_[np.flatnonzero(y == 1), np.flatnonzero(y != 1)[::6]]
+    x = (x[keep] - x[keep].mean(0)) / x[keep].std(0)
+    sets.append(("wine", x, (y[keep] != 1).astype(float)))
+    return [(n, a.astype(np.float32), b) for n, a, b in sets]
