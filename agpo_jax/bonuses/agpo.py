@@ -1,0 +1,146 @@
+"""AGPO's bonus (Section 4): B(s, a, s') = A_q(s') * (1 - A_d(s, a)), Eq. (11).
+
+A_d, a state-action detector, is fitted once on the demonstrations' pairs:
+b_d(s, a) = 1 - A_d(s, a) is high where the demos are dense (Eq. 8).
+A_q, a state detector, is fitted on next-states the policy visited, kept in a
+ring buffer: the quality weight w_q = A_q(s') is high for novel states (Eq. 9).
+A_q is first fitted on the initial policy's next-states (Algorithm 1, lines 5-6)
+and refitted every `refit_every` updates (lines 15-18). The trainer learns from
+T = R + beta * B (Eq. 10).
+
+Inputs are standardised with the statistics of the data each detector is fitted
+on (stored beside its params): the isolation forest does not care, the
+one-class SVM's RBF kernel does.
+
+Calibration (`calibrate_scores`, on by default). Raw isolation-forest scores
+crowd into a narrow band (inliers near 0.45, far outliers near 0.75), which
+leaves 1 - A_d almost flat. With calibration each detector's score is mapped
+through the empirical CDF of its scores on the data it was fitted on (up to
+`CALIBRATION_ROWS` rows): A(x) = the fraction of fit rows scoring below x.
+Fit rows are then uniform on [0, 1] and points beyond them go to 1. The map is
+monotone, so rankings and AUC are unchanged; only the spread within [0, 1] is.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from agpo_jax import detectors
+from agpo_jax.bonuses import replay
+from agpo_jax.bonuses.base import Bonus, flatten
+from agpo_jax.detectors._sampling import draw_subsample
+
+
+CALIBRATION_ROWS = 1024
+
+
+@struct.dataclass
+class Standardized:
+    params: Any
+    mean: jax.Array
+    std: jax.Array
+    quantiles: jax.Array  # [CALIBRATION_ROWS] sorted scores of fit rows (+inf pads unused slots)
+
+
+@struct.dataclass
+class AGPOState:
+    demo_detector: Standardized     # A_d, on (s, a)
+    quality_detector: Standardized  # A_q, on s'
+    buffer: replay.RingBuffer       # next-states the policy visited
+    refits: jax.Array               # [] how many times A_q was fitted
+
+
+def make_detector(config) -> detectors.Detector:
+    if config.detector == "iforest":
+        return detectors.make("iforest", n_trees=config.n_trees, sample_size=config.sample_size)
+    return detectors.make("ocsvm", nu=config.ocsvm_nu, max_samples=config.ocsvm_samples)
+
+
+def _masked_stats(x, mask):
+    w = mask.astype(jnp.float32)[:, None]
+    n = jnp.maximum(w.sum(), 1.0)
+    mean = (x * w).sum(0) / n
+    std = jnp.sqrt(((x - mean) ** 2 * w).sum(0) / n)
+    return mean, jnp.where(std > 1e-6, std, 1.0)
+
+
+def fit_standardized(detector, key, x, mask=None, calibrate: bool = True) -> Standardized:
+    """Fits `detector` on standardised rows; with `calibrate`, also the CDF of fit-row scores."""
+    mask = jnp.ones(x.shape[0], bool) if mask is None else mask
+    mean, std = _masked_stats(x, mask)
+    key_fit, key_rows = jax.random.split(key)
+    z = (x - mean) / std
+    params = detector.fit(key_fit, z, mask=mask)
+    if calibrate:
+        rows, valid = draw_subsample(key_rows, mask, min(CALIBRATION_ROWS, x.shape[0]))
+        quantiles = jnp.sort(jnp.where(valid, detector.score(params, z[rows]), jnp.inf))
+    else:
+        quantiles = jnp.zeros((0,))
+    return Standardized(params, mean, std, quantiles)
+
+
+def score_standardized(detector, fitted: Standardized, x) -> jax.Array:
+    raw = detector.score(fitted.params, (x - fitted.mean) / fitted.std)
+    if fitted.quantiles.shape[0] == 0:
+        return raw
+    n_valid = jnp.maximum(jnp.isfinite(fitted.quantiles).sum(), 1)
+    below = jnp.searchsorted(fitted.quantiles, raw, side="right")
+    return below.astype(jnp.float32) / n_valid
+
+
+def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
+    """AGPO's bonus, with A_d and A_q from `config.detector`.
+
+    Args:
+        demo_pairs: [N, obs + act] the demonstrations' (s, a) pairs.
+    """
+    detector = make_detector(config)
+    demo_pairs = jnp.asarray(demo_pairs, jnp.float32)
+
+    calibrate = config.calibrate_scores
+
+    def fit_quality(key, buffer):
+        return fit_standardized(detector, key, buffer.data, buffer.mask, calibrate)
+
+    def init(key):
+        key_demo, key_quality = jax.random.split(key)
+        buffer = replay.init(config.buffer_size, obs_size)
+        return AGPOState(demo_detector=fit_standardized(detector, key_demo, demo_pairs,
+                                                                calibrate=calibrate),
+                         quality_detector=fit_quality(key_quality, replay.insert(buffer, buffer.data[:1])),
+                         buffer=buffer, refits=jnp.zeros((), jnp.int32))
+
+    def _insert(key, state, batch):
+        next_obs = flatten(batch).next_obs
+        return replay.insert_sample(key, state.buffer, next_obs, config.buffer_insert)
+
+    def warmup(key, state, batch):
+        key_insert, key_fit = jax.random.split(key)
+        buffer = _insert(key_insert, state, batch)
+        return state.replace(buffer=buffer, quality_detector=fit_quality(key_fit, buffer),
+                             refits=state.refits + 1)
+
+    def compute(state, obs, action, next_obs):
+        quality = score_standardized(detector, state.quality_detector, next_obs)  # A_q(s')
+        anomaly = score_standardized(detector, state.demo_detector,
+                                     jnp.concatenate([obs, action], axis=-1))   # A_d(s, a)
+        return quality * (1.0 - anomaly)  # Eq. (11)
+
+    def update(key, state, batch, update_index):
+        key_insert, key_fit = jax.random.split(key)
+        buffer = _insert(key_insert, state, batch)
+        refit = (update_index + 1) % config.refit_every == 0
+        quality = jax.lax.cond(refit, lambda: fit_quality(key_fit, buffer),
+                               lambda: state.quality_detector)
+        state = state.replace(buffer=buffer, quality_detector=quality,
+                              refits=state.refits + refit.astype(jnp.int32))
+        metrics = {"detector/buffer_fill": buffer.count / config.buffer_size,
+                   "detector/refits": state.refits.astype(jnp.float32)}
+        return state, metrics
+
+    return Bonus(init=init, warmup=warmup, compute=compute, update=update)

@@ -1,0 +1,66 @@
+"""The bonus interface: what the trainer adds to the env reward, computed inside the rollout scan.
+
+A `Bonus` is a NamedTuple of pure functions, in the shape of an optax transform:
+
+    init(key) -> state
+        The bonus's own state (detector params, replay buffer, networks, ...),
+        carried in the train state and checkpointed with it.
+    warmup(key, state, batch) -> state
+        Called once with a rollout of the initial policy, before any update
+        (Algorithm 1, lines 5-6: A_q's first fit).
+    compute(state, obs, action, next_obs) -> bonus [B]
+        Called at every env step inside the compiled rollout, on the true next
+        observation (before any auto-reset). `action` is the env action.
+    update(key, state, batch, update_index) -> (state, metrics)
+        Called after each rollout, before the PPO epochs.
+
+`batch` is a `BonusBatch` of arrays with any leading shape [..., dim].
+The trainer learns from reward_scaling * (env_reward + bonus_scale * bonus).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Dict, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+
+class BonusBatch(NamedTuple):
+    obs: jax.Array       # [..., obs]
+    action: jax.Array    # [..., act], env actions in [-1, 1]
+    next_obs: jax.Array  # [..., obs], the true next observations
+    done: jax.Array      # [...]
+
+
+class Bonus(NamedTuple):
+    init: Callable[[jax.Array], Any]
+    warmup: Callable[[jax.Array, Any, BonusBatch], Any]
+    compute: Callable[[Any, jax.Array, jax.Array, jax.Array], jax.Array]
+    update: Callable[[jax.Array, Any, BonusBatch, jax.Array], tuple]
+
+
+def flatten(batch: BonusBatch) -> BonusBatch:
+    """[..., dim] -> [N, dim] (and [...] -> [N])."""
+    return BonusBatch(batch.obs.reshape(-1, batch.obs.shape[-1]),
+                      batch.action.reshape(-1, batch.action.shape[-1]),
+                      batch.next_obs.reshape(-1, batch.next_obs.shape[-1]),
+                      batch.done.reshape(-1))
+
+
+def zero_bonus() -> Bonus:
+    """No bonus: plain PPO (and PPO after behaviour cloning)."""
+
+    def compute(state, obs, action, next_obs):
+        return jnp.zeros(obs.shape[:-1])
+
+    def update(key, state, batch, update_index) -> tuple[Any, Dict[str, jax.Array]]:
+        return state, {}
+
+    return Bonus(init=lambda key: (), warmup=lambda key, state, batch: state,
+                 compute=compute, update=update)
+
+
+def minibatch_indices(key: jax.Array, n_rows: int, batch: int, steps: int) -> jax.Array:
+    """[steps, batch] row indices drawn uniformly (with replacement across steps)."""
+    return jax.random.randint(key, (steps, batch), 0, n_rows)

@@ -1,0 +1,213 @@
+"""Run configuration: a frozen dataclass of static settings, plus traced coefficients.
+
+Counts, shapes and choices (num_envs, method, n_trees, ...) are static: they
+fix the compiled program. Coefficients (learning rate, discount, beta, ...) are
+collected by `TrainConfig.hparams()` into `HParams`, a pytree of scalars that
+`train(key, hparams)` takes as a traced argument, so a sweep can `vmap` over
+beta or a learning rate in one program (the rejax split).
+
+Every field is validated in `__post_init__`, before anything compiles, with a
+message that names the field and the fix.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from typing import Any, Dict, Tuple
+
+import jax.numpy as jnp
+from flax import struct
+
+METHODS = ("ppo", "ppo_bc", "pofd", "rnd", "agpo")
+DETECTORS = ("iforest", "ocsvm")
+
+
+@struct.dataclass
+class HParams:
+    """Traced coefficients; each leaf is a scalar (or [S] under a vmapped sweep)."""
+
+    learning_rate: Any
+    discounting: Any
+    gae_lambda: Any
+    clip_epsilon: Any
+    entropy_cost: Any
+    value_cost: Any
+    reward_scaling: Any
+    bonus_scale: Any  # beta for AGPO, lambda for POfD, the intrinsic coefficient for RND
+
+
+_HPARAM_FIELDS = tuple(f.name for f in dataclasses.fields(HParams))
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig:
+    # What to run.
+    env: str = "maze"
+    method: str = "agpo"
+    detector: str = "iforest"
+    seed: int = 0
+    total_steps: int = 2_000_000
+    episode_length: int = 0  # 0: the task's own
+    # PPO batch, in Brax's terms: each update collects
+    # batch_size * num_minibatches / num_envs unrolls of unroll_length steps from num_envs envs.
+    num_envs: int = 64
+    unroll_length: int = 20
+    batch_size: int = 64
+    num_minibatches: int = 8
+    update_epochs: int = 4
+    num_evals: int = 20
+    num_eval_envs: int = 32
+    policy_hidden: Tuple[int, ...] = (64, 64)
+    value_hidden: Tuple[int, ...] = (64, 64)
+    normalize_observations: bool = True
+    max_grad_norm: float = 1.0
+    # Traced coefficients (see HParams).
+    learning_rate: float = 3e-4
+    discounting: float = 0.99
+    gae_lambda: float = 0.95
+    clip_epsilon: float = 0.2
+    entropy_cost: float = 1e-3
+    value_cost: float = 0.5
+    reward_scaling: float = 1.0
+    bonus_scale: float = 0.1
+    # AGPO detectors (Section 4; Algorithm 1).
+    refit_every: int = 5
+    buffer_size: int = 16_384
+    buffer_insert: int = 2_048  # next-states added to the replay per update
+    n_trees: int = 100
+    sample_size: int = 256
+    ocsvm_nu: float = 0.5
+    ocsvm_samples: int = 512
+    calibrate_scores: bool = True  # map detector scores through their fit data's CDF
+    # POfD discriminator.
+    disc_hidden: Tuple[int, ...] = (64, 64)
+    disc_steps: int = 5
+    disc_learning_rate: float = 3e-4
+    disc_batch: int = 256
+    # RND.
+    rnd_hidden: Tuple[int, ...] = (64, 64)
+    rnd_embedding: int = 32
+    rnd_steps: int = 5
+    rnd_learning_rate: float = 1e-3
+    rnd_batch: int = 256
+    # Behaviour cloning (ppo_bc): Section 5.1.
+    bc_epochs: int = 40
+    bc_learning_rate: float = 3e-4
+    bc_batch: int = 256
+    # Demonstrations: a path to an .npz, or "" for the task's shipped default.
+    demos: str = ""
+    demo_mix: str = ""  # e.g. "5,5,5,5": trajectories per source, drawn from the pool
+
+    def __post_init__(self):
+        from agpo_jax import envs  # registry only; builds nothing
+
+        def fail(field, problem, fix):
+            raise ValueError(f"config field '{field}': {problem}. {fix}")
+
+        if self.env not in envs.names():
+            fail("env", f"unknown env {self.env!r}", f"Choose one of: {', '.join(envs.names())}.")
+        if self.method not in METHODS:
+            fail("method", f"unknown method {self.method!r}", f"Choose one of: {', '.join(METHODS)}.")
+        if self.detector not in DETECTORS:
+            fail("detector", f"unknown detector {self.detector!r}",
+                 f"Choose one of: {', '.join(DETECTORS)}.")
+        positive = ("num_envs", "unroll_length", "batch_size", "num_minibatches", "update_epochs",
+                    "num_evals", "num_eval_envs", "total_steps", "refit_every", "buffer_size",
+                    "buffer_insert", "n_trees", "disc_steps", "disc_batch", "rnd_steps",
+                    "rnd_batch", "bc_batch", "rnd_embedding", "ocsvm_samples")
+        for name in positive:
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                fail(name, f"must be a positive integer, got {value!r}", "Set it to 1 or more.")
+        if self.episode_length < 0:
+            fail("episode_length", "must be >= 0", "Use 0 for the task's own length.")
+        if self.bc_epochs < 0:
+            fail("bc_epochs", "must be >= 0", "Use 0 to skip behaviour cloning.")
+        if self.sample_size < 2:
+            fail("sample_size", f"must be >= 2, got {self.sample_size}", "Use 256, the paper's psi.")
+        if (self.batch_size * self.num_minibatches) % self.num_envs:
+            fail("batch_size", f"batch_size * num_minibatches = {self.batch_size * self.num_minibatches}"
+                 f" is not a multiple of num_envs = {self.num_envs}",
+                 "Pick num_envs that divides it (Brax's rule), e.g. num_envs = batch_size.")
+        if self.buffer_insert > self.buffer_size:
+            fail("buffer_insert", f"{self.buffer_insert} exceeds buffer_size {self.buffer_size}",
+                 "Insert at most buffer_size next-states per update.")
+        if self.total_steps < self.steps_per_update:
+            fail("total_steps", f"{self.total_steps} is fewer than one update "
+                 f"({self.steps_per_update} env steps)", "Raise total_steps or shrink the batch.")
+        for name in ("learning_rate", "clip_epsilon", "reward_scaling", "max_grad_norm",
+                     "disc_learning_rate", "rnd_learning_rate", "bc_learning_rate"):
+            if not getattr(self, name) > 0:
+                fail(name, f"must be > 0, got {getattr(self, name)!r}", "Use a positive value.")
+        for name in ("discounting", "gae_lambda"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                fail(name, f"must lie in [0, 1], got {getattr(self, name)!r}", "E.g. 0.99 / 0.95.")
+        if not 0.0 < self.ocsvm_nu <= 1.0:
+            fail("ocsvm_nu", f"must lie in (0, 1], got {self.ocsvm_nu}", "E.g. 0.5.")
+        if self.entropy_cost < 0 or self.value_cost < 0 or self.bonus_scale < 0:
+            fail("entropy_cost/value_cost/bonus_scale", "must be >= 0", "Use a non-negative value.")
+        if self.demo_mix:
+            try:
+                counts = [int(c) for c in self.demo_mix.split(",")]
+            except ValueError:
+                counts = []
+            if not counts or any(c < 0 for c in counts) or sum(counts) == 0:
+                fail("demo_mix", f"{self.demo_mix!r} is not a list of trajectory counts",
+                     "Write it as counts per source, e.g. 5,5,5,5.")
+
+    # Derived counts (static).
+    @property
+    def unrolls_per_update(self) -> int:
+        return self.batch_size * self.num_minibatches // self.num_envs
+
+    @property
+    def steps_per_update(self) -> int:
+        return self.num_envs * self.unroll_length * self.unrolls_per_update
+
+    @property
+    def updates_per_eval(self) -> int:
+        total_updates = max(1, self.total_steps // self.steps_per_update)
+        return max(1, total_updates // self.num_evals)
+
+    @property
+    def steps_per_eval(self) -> int:
+        return self.updates_per_eval * self.steps_per_update
+
+    @property
+    def num_updates(self) -> int:
+        return self.updates_per_eval * self.num_evals
+
+    @property
+    def uses_demos(self) -> bool:
+        return self.method in ("ppo_bc", "pofd", "agpo")
+
+    def hparams(self) -> HParams:
+        return HParams(**{k: jnp.asarray(getattr(self, k), jnp.float32) for k in _HPARAM_FIELDS})
+
+    def replace(self, **changes) -> "TrainConfig":
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> Dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+    @classmethod
+    def from_dict(cls, data: Dict[str, Any]) -> "TrainConfig":
+        known = {f.name: f for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - set(known))
+        if unknown:
+            raise ValueError(f"unknown config field(s): {', '.join(unknown)}. "
+                             f"Known fields: {', '.join(sorted(known))}.")
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return cls(**values)
+
+
+def total_env_steps(config: TrainConfig) -> int:
+    """Env steps a full run takes (rounded down to whole evaluation periods)."""
+    return config.num_evals * config.steps_per_eval
+
+

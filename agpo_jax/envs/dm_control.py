@@ -1,0 +1,41 @@
+"""DM Control tasks from MuJoCo Playground, on pure MJX (`impl="jax"`).
+
+Playground's default is `impl="warp"`, which is slow on CPU and absent on the
+GPU machine, so every task here is loaded with `config_overrides={"impl": "jax"}`.
+"""
+
+from __future__ import annotations
+
+from agpo_jax.envs.base import Env, State
+
+PLAYGROUND_NAMES = {
+    "cartpole_swingup": "CartpoleSwingup",
+    "cartpole_swingup_sparse": "CartpoleSwingupSparse",
+    "finger_spin": "FingerSpin",
+}
+
+
+class PlaygroundTask(Env):
+    """A MuJoCo Playground env as an agpo_jax Env; its state rides along as `physics`."""
+
+    def __init__(self, name: str, episode_length: int | None = None, **config_overrides):
+        from mujoco_playground import registry
+
+        self.name = name
+        overrides = {"impl": "jax", **config_overrides}
+        self.config = registry.get_default_config(PLAYGROUND_NAMES[name])
+        self.playground_env = registry.load(PLAYGROUND_NAMES[name], config_overrides=overrides)
+        self.observation_size = int(self.playground_env.observation_size)
+        self.action_size = int(self.playground_env.action_size)
+        self.episode_length = int(episode_length or self.config.episode_length)
+
+    def _wrap(self, inner, previous: State | None = None) -> State:
+        info = {} if previous is None else previous.info
+        return State(physics=inner, obs=inner.obs, reward=inner.reward, done=inner.done,
+                     metrics={"task_reward": inner.reward}, info=info)
+
+    def reset(self, key):
+        return self._wrap(self.playground_env.reset(key))
+
+    def step(self, state, action):
+        return self._wrap(self.playground_env.step(state.physics, action), state)

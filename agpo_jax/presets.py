@@ -1,0 +1,66 @@
+"""Per-task settings, applied under explicit overrides. Each says where it comes from.
+
+`preset(env)` returns the TrainConfig field values for a task; the CLI starts
+from `TrainConfig()`, applies the task's preset, then the user's flags.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict
+
+# Brax's PPO settings for halfcheetah (the training notebook's; the reference run in
+# ../shared/DEVICE.md used exactly these): 2048 envs, batch 512, unroll 20,
+# 32 minibatches, 8 epochs, discount 0.95, lr 3e-4, entropy 1e-3, obs normalisation,
+# Brax's default networks (policy 4 x 32, value 5 x 256).
+_BRAX_HALFCHEETAH = dict(
+    num_envs=2048, batch_size=512, unroll_length=20, num_minibatches=32, update_epochs=8,
+    discounting=0.95, learning_rate=3e-4, entropy_cost=1e-3, reward_scaling=1.0,
+    normalize_observations=True, policy_hidden=(32, 32, 32, 32), value_hidden=(256,) * 5,
+    episode_length=1000, num_evals=20, num_eval_envs=128, total_steps=20_000_000,
+    clip_epsilon=0.3, max_grad_norm=1.0, gae_lambda=0.95, value_cost=0.5,
+    n_trees=100, sample_size=256, buffer_size=65_536, buffer_insert=8_192, refit_every=5,
+    bonus_scale=0.1, disc_batch=1024, rnd_batch=1024,
+)
+
+PRESETS: Dict[str, Dict[str, Any]] = {
+    # The maze runs on a CPU in minutes. Our own settings: a small batch, a higher entropy
+    # cost to keep exploring a sparse task, and beta small enough that farming the bonus
+    # (beta * B per step, B <= 1) is worth less than the goal reward.
+    "maze": dict(num_envs=64, batch_size=64, unroll_length=20, num_minibatches=8,
+                 update_epochs=4, total_steps=2_500_000, num_evals=10, num_eval_envs=32,
+                 entropy_cost=0.05, bonus_scale=0.05, n_trees=25, discounting=0.99),
+    "maze_open": dict(num_envs=64, batch_size=64, unroll_length=20, num_minibatches=8,
+                      update_epochs=4, total_steps=600_000, num_evals=6, num_eval_envs=32,
+                      entropy_cost=0.01),
+    "halfcheetah": dict(_BRAX_HALFCHEETAH),
+    "halfcheetah_sparse": dict(_BRAX_HALFCHEETAH),
+    # Hopper, Walker2d, Swimmer: the halfcheetah settings with Brax's ant/humanoid discount 0.97
+    # (the notebook trains these with SAC, so there is no Brax PPO preset to cite).
+    "hopper": dict(_BRAX_HALFCHEETAH, discounting=0.97),
+    "walker2d": dict(_BRAX_HALFCHEETAH, discounting=0.97),
+    "walker2d_sparse": dict(_BRAX_HALFCHEETAH, discounting=0.97),
+    "swimmer": dict(_BRAX_HALFCHEETAH, discounting=0.995),
+    # Brax's notebook preset for reacher (reward_scaling 5, unroll 50, 8 epochs, batch 256),
+    # without its action_repeat 4, which agpo_jax does not implement; 10M steps as in the paper.
+    "reacher": dict(_BRAX_HALFCHEETAH, reward_scaling=5.0, unroll_length=50, batch_size=256,
+                    total_steps=10_000_000),
+}
+# MuJoCo Playground's tuned Brax PPO config for DM Control
+# (mujoco_playground/config/dm_control_suite_params.py, brax_ppo_config): unroll 30,
+# 32 minibatches, 16 epochs, discount 0.995 (0.95 for FingerSpin), lr 1e-3, entropy 1e-2,
+# reward scaling 10, 2048 envs, batch 1024.
+_PLAYGROUND_DMC = dict(
+    num_envs=2048, batch_size=1024, unroll_length=30, num_minibatches=32, update_epochs=16,
+    discounting=0.995, learning_rate=1e-3, entropy_cost=1e-2, reward_scaling=10.0,
+    normalize_observations=True, policy_hidden=(32, 32, 32, 32), value_hidden=(256,) * 5,
+    num_evals=10, num_eval_envs=128, total_steps=20_000_000, clip_epsilon=0.3,
+    n_trees=100, sample_size=256, buffer_size=65_536, buffer_insert=8_192, refit_every=5,
+    bonus_scale=0.1, disc_batch=1024, rnd_batch=1024,
+)
+PRESETS["cartpole_swingup"] = dict(_PLAYGROUND_DMC)
+PRESETS["cartpole_swingup_sparse"] = dict(_PLAYGROUND_DMC)
+PRESETS["finger_spin"] = dict(_PLAYGROUND_DMC, discounting=0.95)
+
+
+def preset(env: str) -> Dict[str, Any]:
+    return dict(PRESETS.get(env, {}))

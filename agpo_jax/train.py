@@ -1,0 +1,308 @@
+"""The command line: `python -m agpo_jax.train [flags]`.
+
+With no flags it runs AGPO (isolation forest) on the maze with the shipped mixed
+demos, on a CPU in a few minutes, and writes everything under runs/.
+
+    python -m agpo_jax.train --env halfcheetah --method ppo --seeds 3 --out runs/hc
+    python -m agpo_jax.train --out runs/hc --resume          # carry on a killed run
+    python -m agpo_jax.train --help                          # every config field
+
+Settings are layered: TrainConfig's defaults, then the task's preset
+(agpo_jax/presets.py), then the flags given. Every field of TrainConfig is a
+flag (`--bonus-scale 0.2`, `--policy-hidden 64,64`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import sys
+import time
+from typing import Any, Dict, List, Optional
+
+FIELD_HELP = {
+    "total_steps": "env steps per seed (alias --steps)",
+    "bonus_scale": "beta (AGPO), lambda (POfD), intrinsic coefficient (RND)",
+    "demos": "path to a demo .npz (default: the task's shipped pool)",
+    "demo_mix": "trajectories per source drawn from the demos, e.g. 5,5,5,5",
+    "method": "ppo | ppo_bc | pofd | rnd | agpo",
+    "detector": "iforest | ocsvm (AGPO's A_d and A_q)",
+}
+
+
+def _parse_value(field: dataclasses.Field, text: str):
+    default = field.default
+    if isinstance(default, bool):
+        if text.lower() in ("1", "true", "yes", "on"):
+            return True
+        if text.lower() in ("0", "false", "no", "off"):
+            return False
+        raise argparse.ArgumentTypeError(f"--{field.name.replace('_', '-')}: expected true/false, "
+                                         f"got {text!r}")
+    if isinstance(default, tuple):
+        try:
+            return tuple(int(x) for x in text.split(",") if x)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"--{field.name.replace('_', '-')}: expected comma-separated integers, got {text!r}")
+    try:
+        return type(default)(float(text)) if isinstance(default, int) and "e" in text.lower() \
+            else type(default)(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"--{field.name.replace('_', '-')}: expected {type(default).__name__}, got {text!r}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from agpo_jax.config import TrainConfig
+
+    parser = argparse.ArgumentParser(
+        prog="python -m agpo_jax.train", description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    run = parser.add_argument_group("run")
+    run.add_argument("--seeds", type=int, default=1, help="seeds, vmapped in one program")
+    run.add_argument("--out", default=None,
+                     help="output directory (default: runs/<env>_<method>_<time>)")
+    run.add_argument("--resume", action="store_true", help="continue the run saved in --out")
+    run.add_argument("--tensorboard", action="store_true", help="also write TensorBoard events")
+    run.add_argument("--no-plot", action="store_true", help="skip the learning-curve PNG")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--checkpoint-every", type=int, default=1, metavar="N",
+                     help="save a checkpoint every N evals (and always after the last)")
+    run.add_argument("--stop-after", type=int, default=None, metavar="N",
+                     help="stop after N evals of this invocation (the run stays resumable)")
+    fields = parser.add_argument_group("config fields (defaults before the task's preset)")
+    for field in dataclasses.fields(TrainConfig):
+        flags = ["--" + field.name.replace("_", "-")]
+        if field.name == "total_steps":
+            flags.append("--steps")
+        fields.add_argument(*flags, dest=field.name, default=None,
+                            type=lambda text, f=field: _parse_value(f, text),
+                            help=f"{FIELD_HELP.get(field.name, '')} (default: {field.default!r})")
+    return parser
+
+
+def resolve_config(args: argparse.Namespace):
+    """TrainConfig from defaults <- preset <- flags; raises ValueError naming a bad field."""
+    from agpo_jax.config import TrainConfig
+    from agpo_jax.presets import preset
+
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)
+             if getattr(args, f.name) is not None}
+    env = given.get("env", TrainConfig.env)
+    values = dict(preset(env))
+    values.update(given)
+    return TrainConfig(**{"env": env, **values}), given
+
+
+class RunLog:
+    """metrics.csv (one row per eval), the plot, and optional TensorBoard events."""
+
+    def __init__(self, out: str, seeds: int, rows: Optional[List[Dict[str, Any]]] = None,
+                 tensorboard: bool = False):
+        self.out, self.seeds = out, seeds
+        self.rows = list(rows or [])
+        self.writer = None
+        if tensorboard:
+            from tensorboardX import SummaryWriter
+            self.writer = SummaryWriter(os.path.join(out, "tensorboard"))
+
+    def columns(self) -> List[str]:
+        per_seed = [f"{name}_seed{s}" for name in ("return", "task_return") for s in range(self.seeds)]
+        return ["step", "wall_time", "return_mean", "task_return_mean"] + per_seed
+
+    def add(self, metrics: Dict[str, Any], wall_time: float) -> Dict[str, Any]:
+        import numpy as np
+
+        ret = np.asarray(metrics["eval/episode_return"]).reshape(-1)
+        task = np.asarray(metrics["eval/task_return"]).reshape(-1)
+        row = {"step": int(np.asarray(metrics["env_steps"]).reshape(-1)[0]),
+               "wall_time": round(wall_time, 3), "return_mean": float(ret.mean()),
+               "task_return_mean": float(task.mean())}
+        row.update({f"return_seed{s}": float(v) for s, v in enumerate(ret)})
+        row.update({f"task_return_seed{s}": float(v) for s, v in enumerate(task)})
+        self.rows.append(row)
+        if self.writer is not None:
+            for key, value in metrics.items():
+                self.writer.add_scalar(key, float(np.mean(np.asarray(value))), row["step"])
+            self.writer.flush()
+        self.write_csv()
+        return row
+
+    def write_csv(self) -> None:
+        path = os.path.join(self.out, "metrics.csv")
+        tmp = path + ".tmp"
+        with open(tmp, "w") as f:
+            f.write(",".join(self.columns()) + "\n")
+            for row in self.rows:
+                f.write(",".join(str(row.get(c, "")) for c in self.columns()) + "\n")
+        os.replace(tmp, path)
+
+    def plot(self, title: str) -> Optional[str]:
+        try:
+            import matplotlib
+            matplotlib.use("Agg")
+            import matplotlib.pyplot as plt
+        except ImportError:
+            print("matplotlib is not installed: skipping the learning-curve PNG", file=sys.stderr)
+            return None
+        import numpy as np
+
+        steps = np.array([r["step"] for r in self.rows])
+        returns = np.array([[r[f"task_return_seed{s}"] for s in range(self.seeds)] for r in self.rows])
+        fig, ax = plt.subplots(figsize=(6, 4))
+        mean, std = returns.mean(1), returns.std(1)
+        ax.plot(steps, mean, label=f"mean of {self.seeds} seed(s)")
+        ax.fill_between(steps, mean - std, mean + std, alpha=0.25)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("eval task return")
+        ax.set_title(title)
+        ax.legend()
+        fig.tight_layout()
+        path = os.path.join(self.out, "learning_curve.png")
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        return path
+
+
+def _summary(config, final_row: Dict[str, Any], seeds: int, demos) -> str:
+    import numpy as np
+
+    returns = np.array([final_row[f"task_return_seed{s}"] for s in range(seeds)])
+    lines = [f"\n{'':24s}{'return':>12s}",
+             f"{config.method + (' (' + config.detector + ')' if config.method == 'agpo' else ''):24s}"
+             f"{returns.mean():>9.2f} ± {returns.std():.2f}  ({seeds} seed(s), "
+             f"{final_row['step']:,} steps)"]
+    if demos is not None:
+        for s, value in enumerate(demos.source_returns()):
+            lines.append(f"{'demo Source ' + str(s + 1):24s}{value:>9.2f}  "
+                         f"({demos.source_counts()[s]} trajectories in the set)")
+        lines.append(f"{'demo set (mean)':24s}{demos.mean_return():>9.2f}")
+    return "\n".join(lines)
+
+
+def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        config, given = resolve_config(args)
+    except ValueError as error:
+        parser.error(str(error))
+    if args.seeds < 1:
+        parser.error("--seeds must be at least 1")
+    if args.out is None:
+        if args.resume:
+            parser.error("--resume needs --out, the directory of the run to continue")
+        args.out = os.path.join("runs", f"{config.env}_{config.method}_{time.strftime('%Y%m%d-%H%M%S')}")
+    out = args.out
+    saved_config = os.path.join(out, "config.json")
+    from agpo_jax import checkpoint
+    from agpo_jax.config import TrainConfig
+
+    if args.resume:
+        if not os.path.exists(saved_config):
+            parser.error(f"--resume: {saved_config} does not exist; nothing to resume")
+        with open(saved_config) as f:
+            saved = json.load(f)
+        seeds = saved.pop("_seeds", 1)
+        config_saved = TrainConfig.from_dict(saved)
+        clash = {k: v for k, v in given.items() if getattr(config_saved, k) != v}
+        if clash or (args.seeds != 1 and args.seeds != seeds):
+            parser.error(f"--resume: flags differ from the saved run's config ({clash or 'seeds'}); "
+                         f"resume with no config flags, or use a new --out")
+        config, args.seeds = config_saved, seeds
+    elif os.path.exists(saved_config) and checkpoint.latest_step(os.path.join(out, "checkpoints")) is not None:
+        parser.error(f"{out} already holds a run; pass --resume to continue it or choose another --out")
+
+    # Everything below may be slow; all checks that can fail on bad input are done by now,
+    # except the demo file, which is read (and checked) before any compile.
+    import jax
+    import numpy as np
+
+    from agpo_jax import envs
+    from agpo_jax.demos import resolve_demos
+    from agpo_jax.methods import build
+
+    env = envs.make(config.env)
+    demos = resolve_demos(config, env.observation_size, env.action_size) if config.uses_demos else None
+    os.makedirs(out, exist_ok=True)
+    with open(saved_config + ".tmp", "w") as f:
+        json.dump(dict(config.to_dict(), _seeds=args.seeds), f, indent=2, sort_keys=True)
+    os.replace(saved_config + ".tmp", saved_config)
+
+    trainer = build(config, env=env, demos=demos)
+    hparams = config.hparams()
+    keys = jax.random.split(jax.random.PRNGKey(config.seed), args.seeds)
+    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
+    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)), donate_argnums=0)
+
+    t0 = time.time()
+    state = init(keys, hparams)
+    compiled = chunk.lower(state, hparams).compile()
+    jax.block_until_ready(state)
+    compile_time = time.time() - t0
+    ckpt_dir = os.path.join(out, "checkpoints")
+    rows, done_chunks, train_time = [], 0, 0.0
+    if args.resume and checkpoint.latest_step(ckpt_dir) is not None:
+        state, meta = checkpoint.restore(ckpt_dir, state)
+        state = jax.tree.map(jax.numpy.asarray, state)
+        rows, done_chunks, train_time = meta["rows"], meta["chunks"], meta["train_time"]
+        print(f"resumed {out} at eval {done_chunks}/{config.num_evals} ({rows[-1]['step']:,} steps)")
+    log = RunLog(out, args.seeds, rows, args.tensorboard)
+    print(f"{config.method} on {config.env}: {args.seeds} seed(s), {config.num_evals} evals x "
+          f"{config.steps_per_eval:,} steps; compile {compile_time:.1f}s")
+
+    from tqdm import tqdm
+    bar = tqdm(total=config.num_evals, initial=done_chunks, disable=args.quiet, unit="eval",
+               dynamic_ncols=True)
+    last = config.num_evals if args.stop_after is None else min(config.num_evals,
+                                                                    done_chunks + args.stop_after)
+    for index in range(done_chunks, last):
+        t = time.time()
+        state, metrics = compiled(state, hparams)
+        metrics = jax.device_get(metrics)
+        elapsed = time.time() - t
+        train_time += elapsed
+        row = log.add(metrics, train_time)
+        sps = args.seeds * config.steps_per_eval / max(elapsed, 1e-9)
+        bar.set_postfix_str(f"{sps:,.0f} steps/s, eval {row['task_return_mean']:.2f}")
+        bar.update(1)
+        if (index + 1) % max(args.checkpoint_every, 1) and index + 1 != last:
+            continue
+        checkpoint.save(ckpt_dir, index + 1, state,
+                        {"rows": log.rows, "chunks": index + 1, "train_time": train_time,
+                         "config": config.to_dict(), "seeds": args.seeds})
+    bar.close()
+    if last < config.num_evals:
+        print(f"stopped after eval {last}/{config.num_evals}; continue with --out {out} --resume")
+        return {"config": config, "rows": log.rows, "compile_time": compile_time,
+                "train_time": train_time, "state": state}
+    total_steps = args.seeds * config.num_evals * config.steps_per_eval
+    print(f"compile {compile_time:.1f}s, train {train_time:.1f}s "
+          f"({total_steps / max(train_time, 1e-9):,.0f} env steps/s over all seeds)")
+    if not args.no_plot and log.rows:
+        path = log.plot(f"{config.method} on {config.env}")
+        if path:
+            print(f"learning curve: {path}")
+    if log.rows:
+        print(_summary(config, log.rows[-1], args.seeds, demos))
+    print(f"outputs in {out}/: config.json, metrics.csv, checkpoints/")
+    return {"config": config, "rows": log.rows, "compile_time": compile_time,
+            "train_time": train_time, "state": state}
+
+
+def main(argv: Optional[List[str]] = None) -> None:
+    try:
+        run(argv)
+    except Exception as error:  # a DemoError or similar: say what and where, no traceback
+        from agpo_jax.demos import DemoError
+        if isinstance(error, DemoError):
+            print(f"error: {error}", file=sys.stderr)
+            sys.exit(2)
+        raise
+
+
+if __name__ == "__main__":
+    main()

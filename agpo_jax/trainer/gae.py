@@ -1,0 +1,34 @@
+"""Generalised advantage estimation that bootstraps on time-outs (Schulman et al. 2016)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+
+def compute_gae(rewards, values, next_values, terminated, done, discounting, gae_lambda):
+    """Advantages and value targets over a [T, B] unroll.
+
+    Args:
+        rewards:     [T, B] the reward the update learns from.
+        values:      [T, B] V(s_t).
+        next_values: [T, B] V(s'_t) on the true next state, before any auto-reset.
+        terminated:  [T, B] 1 where s'_t is terminal (no bootstrap).
+        done:        [T, B] 1 where the episode ended (terminated or timed out):
+                     the recursion does not run across it.
+    Returns:
+        (advantages [T, B], targets [T, B])
+
+    delta_t = r_t + gamma (1 - terminated_t) V(s'_t) - V(s_t)
+    A_t     = delta_t + gamma lambda (1 - done_t) A_{t+1}
+    At a time-out, done = 1 but terminated = 0: the step still bootstraps on V(s'_t).
+    """
+    deltas = rewards + discounting * (1.0 - terminated) * next_values - values
+
+    def backward(advantage, inputs):
+        delta, d = inputs
+        advantage = delta + discounting * gae_lambda * (1.0 - d) * advantage
+        return advantage, advantage
+
+    _, advantages = jax.lax.scan(backward, jnp.zeros_like(deltas[0]), (deltas, done), reverse=True)
+    return advantages, advantages + values

@@ -1,0 +1,281 @@
+"""PPO as one pure, jittable program: rollout, GAE, epochs x minibatches, evaluation.
+
+    trainer = make_train(config, env, bonus)
+    state, metrics = jax.jit(trainer.train)(key, config.hparams())
+    # a seed sweep in one program:
+    state, metrics = jax.jit(jax.vmap(trainer.train, in_axes=(0, None)))(keys, config.hparams())
+
+`trainer.chunk(state, hparams)` runs `config.updates_per_eval` updates and one
+evaluation; the CLI drives it from a short Python loop for progress, CSV rows
+and checkpoints. `train` is `init` followed by a scan of `chunk`, so both paths
+give the same numbers.
+
+One loop level per function: `_env_step` (one step of B envs), `_rollout`
+(U unrolls of T steps), `_update_minibatch`, `_update_epoch`, `_update_step`.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Dict, NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+
+from agpo_jax.bonuses.base import Bonus, BonusBatch, zero_bonus
+from agpo_jax.config import HParams, TrainConfig
+from agpo_jax.envs import Env, EpisodeWrapper, VmapWrapper, wrap
+from agpo_jax.trainer import networks, normalizer
+from agpo_jax.trainer.gae import compute_gae
+
+
+class Transition(NamedTuple):
+    """One env step of a batch; inside a rollout every leaf has leading [U, T, B]."""
+
+    obs: jax.Array         # [B, obs]
+    raw_action: jax.Array  # [B, act] pre-tanh sample
+    action: jax.Array      # [B, act] env action tanh(raw)
+    log_prob: jax.Array    # [B]
+    reward: jax.Array      # [B] env reward
+    bonus: jax.Array       # [B] unscaled bonus B(s, a, s')
+    terminated: jax.Array  # [B]
+    done: jax.Array        # [B] terminated or truncated
+    next_obs: jax.Array    # [B, obs] true next observation (before auto-reset)
+    task_reward: jax.Array  # [B] the reward the task is scored on
+
+
+@struct.dataclass
+class TrainState:
+    """Everything that changes during training; checkpointed whole."""
+
+    params: Dict[str, Any]          # {"policy": ..., "value": ...}
+    opt_state: Any
+    obs_stats: normalizer.RunningStats
+    env_state: Any
+    bonus_state: Any
+    key: jax.Array
+    update_step: jax.Array          # []
+    env_steps: jax.Array            # [] int32
+    episode_return: jax.Array       # [B] running task return of each env
+
+
+class Trainer(NamedTuple):
+    init: Callable[[jax.Array, HParams], TrainState]
+    chunk: Callable[[TrainState, HParams], tuple]
+    train: Callable[[jax.Array, HParams], tuple]
+    policy_apply: Callable[[Any, jax.Array], jax.Array]
+    config: TrainConfig
+
+
+def make_policy_fn(policy_apply, obs_stats_normalize: bool):
+    """make_inference_fn in Brax's sense: (params, obs_stats) -> obs -> deterministic action."""
+
+    def make(params, obs_stats):
+        def act(obs):
+            if obs_stats_normalize:
+                obs = normalizer.normalize(obs_stats, obs)
+            return networks.mode(policy_apply(params, obs))
+        return act
+
+    return make
+
+
+def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
+               policy_init: Optional[Callable] = None) -> Trainer:
+    """Builds the trainer.
+
+    Args:
+        config: static settings (shapes, counts); coefficients come in as HParams.
+        env: an unbatched agpo_jax Env (see `agpo_jax.envs`).
+        bonus: a Bonus; None for none.
+        policy_init: optional (key, policy_params, obs_stats) -> (policy_params, obs_stats),
+            run once at init (behaviour cloning for ppo_bc).
+    """
+    bonus = bonus or zero_bonus()
+    episode_length = config.episode_length or env.episode_length
+    train_env = wrap(env, episode_length)
+    eval_env = VmapWrapper(EpisodeWrapper(env, episode_length))
+    obs_size, action_size = env.observation_size, env.action_size
+    policy_net = networks.make_policy_network(obs_size, action_size, config.policy_hidden)
+    value_net = networks.make_value_network(obs_size, config.value_hidden)
+    optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm),
+                            optax.scale_by_adam(eps=1e-5))
+    num_envs, unroll, unrolls = config.num_envs, config.unroll_length, config.unrolls_per_update
+
+    def _normalize(stats, obs):
+        return normalizer.normalize(stats, obs) if config.normalize_observations else obs
+
+    def _env_step(params, obs_stats, bonus_state, carry, key):
+        """One step of the B training envs, with the bonus on the true next state."""
+        env_state, episode_return = carry
+        logits = policy_net.apply(params["policy"], _normalize(obs_stats, env_state.obs))
+        raw_action = networks.sample_raw(key, logits)
+        action = jnp.tanh(raw_action)
+        next_state = train_env.step(env_state, action)
+        next_obs = next_state.info["final_obs"]
+        step_bonus = bonus.compute(bonus_state, env_state.obs, action, next_obs)
+        truncation = next_state.info["truncation"]
+        task_reward = next_state.metrics["task_reward"]
+        transition = Transition(
+            obs=env_state.obs, raw_action=raw_action, action=action,
+            log_prob=networks.log_prob(logits, raw_action), reward=next_state.reward,
+            bonus=step_bonus, terminated=next_state.done * (1.0 - truncation),
+            done=next_state.done, next_obs=next_obs, task_reward=task_reward)
+        finished = episode_return + task_reward
+        episode_return = jnp.where(next_state.done > 0, 0.0, finished)
+        return (next_state, episode_return), (transition, finished)
+
+    def _rollout(params, obs_stats, bonus_state, env_state, episode_return, key):
+        """U unrolls of T steps: Transition leaves [U, T, B]."""
+
+        def one_unroll(carry, unroll_key):
+            step = lambda c, k: _env_step(params, obs_stats, bonus_state, c, k)
+            return jax.lax.scan(step, carry, jax.random.split(unroll_key, unroll))
+
+        (env_state, episode_return), (data, finished) = jax.lax.scan(
+            one_unroll, (env_state, episode_return), jax.random.split(key, unrolls))
+        done = data.done > 0
+        metrics = {"train/episode_return_sum": jnp.sum(jnp.where(done, finished, 0.0)),
+                   "train/episodes": done.sum().astype(jnp.float32)}
+        return env_state, episode_return, data, metrics
+
+    def _loss(params, obs_stats, batch, advantages, targets, hparams):
+        obs = _normalize(obs_stats, batch.obs)
+        logits = policy_net.apply(params["policy"], obs)
+        new_log_prob = networks.log_prob(logits, batch.raw_action)
+        ratio = jnp.exp(new_log_prob - batch.log_prob)
+        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+        clipped = jnp.clip(ratio, 1.0 - hparams.clip_epsilon, 1.0 + hparams.clip_epsilon)
+        policy_loss = -jnp.mean(jnp.minimum(ratio * advantages, clipped * advantages))
+        value_loss = 0.5 * jnp.mean((value_net.apply(params["value"], obs) - targets) ** 2)
+        entropy = jnp.mean(networks.entropy(logits, batch.raw_action))
+        loss = policy_loss + hparams.value_cost * value_loss - hparams.entropy_cost * entropy
+        approx_kl = jnp.mean((ratio - 1.0) - jnp.log(ratio))
+        return loss, {"train/policy_loss": policy_loss, "train/value_loss": value_loss,
+                      "train/entropy": entropy, "train/approx_kl": approx_kl}
+
+    def _update_minibatch(carry, minibatch, obs_stats, hparams):
+        params, opt_state = carry
+        batch, advantages, targets = minibatch
+        grads, metrics = jax.grad(_loss, has_aux=True)(params, obs_stats, batch, advantages,
+                                                        targets, hparams)
+        updates, opt_state = optimizer.update(grads, opt_state, params)
+        updates = jax.tree.map(lambda u: -hparams.learning_rate * u, updates)
+        return (optax.apply_updates(params, updates), opt_state), metrics
+
+    def _update_epoch(carry, key, sequences, obs_stats, hparams):
+        """One pass over the batch in num_minibatches shuffled minibatches of sequences."""
+        order = jax.random.permutation(key, config.batch_size * config.num_minibatches)
+        shuffled = jax.tree.map(
+            lambda x: x[order].reshape((config.num_minibatches, config.batch_size) + x.shape[1:]),
+            sequences)
+        step = lambda c, mb: _update_minibatch(c, mb, obs_stats, hparams)
+        return jax.lax.scan(step, carry, shuffled)
+
+    def _advantages(params, obs_stats, data, hparams):
+        """GAE on each unroll, [U, T, B]."""
+        values = value_net.apply(params["value"], _normalize(obs_stats, data.obs))
+        next_values = value_net.apply(params["value"], _normalize(obs_stats, data.next_obs))
+        rewards = hparams.reward_scaling * (data.reward + hparams.bonus_scale * data.bonus)
+        gae = jax.vmap(compute_gae, in_axes=(0, 0, 0, 0, 0, None, None))
+        return gae(rewards, values, next_values, data.terminated, data.done,
+                   hparams.discounting, hparams.gae_lambda)
+
+    def _update_step(state: TrainState, hparams: HParams):
+        """Rollout, bonus update, normaliser update, GAE, then epochs x minibatches."""
+        key, key_rollout, key_bonus, key_epochs = jax.random.split(state.key, 4)
+        env_state, episode_return, data, rollout_metrics = _rollout(
+            state.params, state.obs_stats, state.bonus_state, state.env_state,
+            state.episode_return, key_rollout)
+        bonus_batch = BonusBatch(data.obs, data.action, data.next_obs, data.done)
+        bonus_state, bonus_metrics = bonus.update(key_bonus, state.bonus_state, bonus_batch,
+                                                  state.update_step)
+        obs_stats = (normalizer.update(state.obs_stats, data.obs)
+                     if config.normalize_observations else state.obs_stats)
+        advantages, targets = _advantages(state.params, obs_stats, data, hparams)
+        # [U, T, B, ...] -> sequences [U * B, T, ...], as Brax batches them.
+        to_sequences = lambda x: jnp.swapaxes(x, 1, 2).reshape((-1, unroll) + x.shape[3:])
+        sequences = jax.tree.map(to_sequences, (data, advantages, targets))
+        epoch = lambda c, k: _update_epoch(c, k, sequences, obs_stats, hparams)
+        (params, opt_state), loss_metrics = jax.lax.scan(
+            epoch, (state.params, state.opt_state),
+            jax.random.split(key_epochs, config.update_epochs))
+        metrics = {k: v.mean() for k, v in loss_metrics.items()}
+        metrics.update(rollout_metrics)
+        metrics.update(bonus_metrics)
+        metrics["bonus/mean"] = data.bonus.mean()
+        metrics["bonus/std"] = data.bonus.std()
+        metrics["train/env_reward"] = data.reward.mean()
+        state = state.replace(params=params, opt_state=opt_state, obs_stats=obs_stats,
+                              env_state=env_state, bonus_state=bonus_state, key=key,
+                              update_step=state.update_step + 1,
+                              env_steps=state.env_steps + config.steps_per_update,
+                              episode_return=episode_return)
+        return state, metrics
+
+    def _evaluate(params, obs_stats, key):
+        """Deterministic episodes on num_eval_envs fresh envs, inside the program."""
+        env_state = eval_env.reset(jax.random.split(key, config.num_eval_envs))
+        zeros = jnp.zeros(config.num_eval_envs)
+
+        def step(carry, _):
+            env_state, ret, task_ret, length, alive = carry
+            logits = policy_net.apply(params["policy"], _normalize(obs_stats, env_state.obs))
+            env_state = eval_env.step(env_state, networks.mode(logits))
+            ret = ret + alive * env_state.reward
+            task_ret = task_ret + alive * env_state.metrics["task_reward"]
+            length = length + alive
+            alive = alive * (1.0 - env_state.done)
+            return (env_state, ret, task_ret, length, alive), None
+
+        init = (env_state, zeros, zeros, zeros, jnp.ones(config.num_eval_envs))
+        (_, ret, task_ret, length, _), _ = jax.lax.scan(step, init, None, length=episode_length)
+        return {"eval/episode_return": ret.mean(), "eval/episode_return_std": ret.std(),
+                "eval/task_return": task_ret.mean(), "eval/task_return_std": task_ret.std(),
+                "eval/episode_length": length.mean()}
+
+    def init(key: jax.Array, hparams: HParams) -> TrainState:
+        key, key_policy, key_value, key_env, key_bonus, key_warmup, key_bc = jax.random.split(key, 7)
+        params = {"policy": policy_net.init(key_policy), "value": value_net.init(key_value)}
+        obs_stats = normalizer.init(obs_size)
+        if policy_init is not None:
+            params["policy"], obs_stats = policy_init(key_bc, params["policy"], obs_stats)
+        env_state = train_env.reset(jax.random.split(key_env, num_envs))
+        bonus_state = bonus.init(key_bonus)
+        # Algorithm 1, lines 5-6: one unroll of the initial policy seeds the bonus.
+        key_warmup, key_steps = jax.random.split(key_warmup)
+        step = lambda c, k: _env_step(params, obs_stats, bonus_state, c, k)
+        (env_state, episode_return), (data, _) = jax.lax.scan(
+            step, (env_state, jnp.zeros(num_envs)), jax.random.split(key_steps, unroll))
+        bonus_state = bonus.warmup(key_warmup, bonus_state,
+                                   BonusBatch(data.obs, data.action, data.next_obs, data.done))
+        return TrainState(params=params, opt_state=optimizer.init(params), obs_stats=obs_stats,
+                          env_state=env_state, bonus_state=bonus_state, key=key,
+                          update_step=jnp.zeros((), jnp.int32),
+                          env_steps=jnp.asarray(num_envs * unroll, jnp.int32),
+                          episode_return=episode_return)
+
+    def chunk(state: TrainState, hparams: HParams):
+        """updates_per_eval updates, then one evaluation. Metrics: per-update means + eval."""
+        state, metrics = jax.lax.scan(lambda s, _: _update_step(s, hparams), state, None,
+                                      length=config.updates_per_eval)
+        episodes = metrics["train/episodes"].sum()
+        returns = metrics.pop("train/episode_return_sum").sum()
+        metrics = {k: v.mean() for k, v in metrics.items()}
+        metrics["train/episodes"] = episodes
+        # Mean task return of the episodes that ended during this chunk (NaN if none did).
+        metrics["train/episode_return"] = jnp.where(episodes > 0, returns / jnp.maximum(episodes, 1.0),
+                                                    jnp.nan)
+        key, key_eval = jax.random.split(state.key)
+        metrics.update(_evaluate(state.params, state.obs_stats, key_eval))
+        metrics["env_steps"] = state.env_steps
+        return state.replace(key=key), metrics
+
+    def train(key: jax.Array, hparams: HParams):
+        """The whole run. Returns (final state, metrics with a leading [num_evals] axis)."""
+        state = init(key, hparams)
+        return jax.lax.scan(lambda s, _: chunk(s, hparams), state, None, length=config.num_evals)
+
+    return Trainer(init=init, chunk=chunk, train=train, policy_apply=policy_net.apply,
+                   config=config)

@@ -1,0 +1,209 @@
+"""One benchmark for the whole trainer (issue 7), also the PPO-vs-Brax timing (issue 3).
+
+Rows, each in its own subprocess so that its peak GPU memory is its own:
+  raw        vmapped env.step with random actions at the trainer's env count (the ceiling)
+  brax_ppo   brax.training.agents.ppo.train, through the device_put_replicated shim
+  ppo        our PPO
+  agpo_if    our AGPO with the isolation forest
+  agpo_svm   our AGPO with the one-class SVM
+  agpo_if_5  AGPO (iforest), 5 seeds in one vmapped program
+
+Every row uses the env's preset (Brax's halfcheetah PPO settings by default) and
+reports env steps/s after compile, compile time and peak device memory, as JSON
+lines and as a markdown table.
+
+    python experiments/bench_train.py --steps 2000000 --out experiments/results/bench_train.md
+    python experiments/bench_train.py --tiny           # CPU smoke: maze, a few updates, no Brax
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import subprocess
+import sys
+import time
+
+ROWS = ("raw", "brax_ppo", "ppo", "agpo_if", "agpo_svm", "agpo_if_5")
+
+
+def _peak_memory_mb():
+    import jax
+    stats = jax.devices()[0].memory_stats() or {}
+    return round(stats.get("peak_bytes_in_use", 0) / 2**20, 1)
+
+
+def _config(env, steps, tiny, **changes):
+    from agpo_jax.config import TrainConfig
+    from agpo_jax.presets import preset
+
+    values = dict(preset(env), env=env, total_steps=steps, num_evals=1, **changes)
+    if tiny:
+        values.update(num_envs=16, batch_size=16, num_minibatches=2, unroll_length=5,
+                      update_epochs=1, num_eval_envs=2, n_trees=5, buffer_size=256,
+                      buffer_insert=32, ocsvm_samples=32, episode_length=20)
+    return TrainConfig(**values)
+
+
+def row_raw(env_name, steps, tiny):
+    import jax
+    import jax.numpy as jnp
+    from agpo_jax import envs
+
+    config = _config(env_name, steps, tiny)
+    env = envs.wrap(envs.make(env_name), config.episode_length or None)
+    n, length = config.num_envs, 100
+    state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), n))
+
+    @jax.jit
+    def run(state, key):
+        def step(s, k):
+            action = jax.random.uniform(k, (n, env.action_size), minval=-1, maxval=1)
+            return env.step(s, action), ()
+        return jax.lax.scan(step, state, jax.random.split(key, length))[0]
+
+    t = time.time()
+    state = jax.block_until_ready(run(state, jax.random.PRNGKey(1)))
+    compile_time = time.time() - t
+    t = time.time()
+    jax.block_until_ready(run(state, jax.random.PRNGKey(2)))
+    return {"steps_per_s": n * length / (time.time() - t), "compile_s": compile_time,
+            "envs": n, "seeds": 1}
+
+
+def row_ours(env_name, steps, tiny, method, detector="iforest", seeds=1):
+    import jax
+    from agpo_jax.methods import build
+
+    config = _config(env_name, steps, tiny, method=method, detector=detector)
+    trainer = build(config)
+    keys = jax.random.split(jax.random.PRNGKey(0), seeds)
+    hparams = config.hparams()
+    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
+    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)))
+    t = time.time()
+    state = jax.block_until_ready(init(keys, hparams))
+    compiled = chunk.lower(state, hparams).compile()
+    compile_time = time.time() - t
+    t = time.time()
+    state, metrics = compiled(state, hparams)
+    jax.block_until_ready(metrics)
+    elapsed = time.time() - t
+    return {"steps_per_s": seeds * config.steps_per_eval / elapsed, "compile_s": compile_time,
+            "envs": config.num_envs, "seeds": seeds, "wall_s": elapsed,
+            "env_steps_per_seed": config.steps_per_eval,
+            "eval_return": float(metrics["eval/task_return"].mean())}
+
+
+def row_brax(env_name, steps, tiny):
+    import jax
+    import jax.numpy as jnp
+    if not hasattr(jax, "device_put_replicated"):  # removed in jax 0.10; Brax PPO still calls it
+        jax.device_put_replicated = lambda x, devices: jax.pmap(lambda _: x)(jnp.arange(len(devices)))
+    from brax import envs as brax_envs
+    from brax.training.agents.ppo import train as brax_ppo
+
+    config = _config(env_name, steps, tiny)
+    env = brax_envs.get_environment(env_name, backend="mjx")
+    times = []
+
+    def progress(step, metrics):
+        times.append((step, time.time(), dict(metrics)))
+
+    t0 = time.time()
+    # num_evals=3: two training epochs; the second one is free of compilation.
+    brax_ppo.train(environment=env, num_timesteps=steps, num_evals=3,
+                   reward_scaling=config.reward_scaling, episode_length=config.episode_length or 1000,
+                   normalize_observations=True, action_repeat=1,
+                   unroll_length=config.unroll_length, num_minibatches=config.num_minibatches,
+                   num_updates_per_batch=config.update_epochs, discounting=config.discounting,
+                   learning_rate=config.learning_rate, entropy_cost=config.entropy_cost,
+                   num_envs=config.num_envs, batch_size=config.batch_size, seed=0,
+                   num_eval_envs=config.num_eval_envs, progress_fn=progress)
+    last = times[-1][2]
+    sps = float(last.get("training/sps", 0.0))
+    first_epoch = times[1][1] - times[0][1]
+    second_epoch = times[2][1] - times[1][1]
+    return {"steps_per_s": sps, "compile_s": max(first_epoch - second_epoch, 0.0) + (times[0][1] - t0),
+            "envs": config.num_envs, "seeds": 1, "eval_return": float(last.get("eval/episode_reward", 0))}
+
+
+def run_row(name, env_name, steps, tiny):
+    if name == "raw":
+        result = row_raw(env_name, steps, tiny)
+    elif name == "brax_ppo":
+        result = row_brax(env_name, steps, tiny)
+    elif name == "ppo":
+        result = row_ours(env_name, steps, tiny, "ppo")
+    elif name == "agpo_if":
+        result = row_ours(env_name, steps, tiny, "agpo", "iforest")
+    elif name == "agpo_svm":
+        result = row_ours(env_name, steps, tiny, "agpo", "ocsvm")
+    elif name == "agpo_if_5":
+        result = row_ours(env_name, steps, tiny, "agpo", "iforest", seeds=5)
+    else:
+        raise ValueError(f"unknown row {name!r}; rows are {', '.join(ROWS)}")
+    result["peak_mem_mb"] = _peak_memory_mb()
+    return result
+
+
+def markdown(results, args, device):
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                            text=True).stdout.strip() or "unknown"
+    lines = [f"# bench_train: {args.env}, {args.steps:,} env steps per seed", "",
+             f"- device: {device}", f"- date: {datetime.date.today().isoformat()}",
+             f"- commit: {commit}", f"- command: `python experiments/bench_train.py {' '.join(sys.argv[1:])}`",
+             "", "| row | envs x seeds | env steps/s | compile s | peak mem MB | notes |",
+             "|---|---:|---:|---:|---:|---|"]
+    for name, r in results.items():
+        if "error" in r:
+            lines.append(f"| {name} | | | | | failed: {r['error'][:120]} |")
+            continue
+        note = f"eval return {r['eval_return']:.1f}" if "eval_return" in r else ""
+        lines.append(f"| {name} | {r['envs']} x {r['seeds']} | {r['steps_per_s']:,.0f} | "
+                     f"{r['compile_s']:.1f} | {r['peak_mem_mb']:,.0f} | {note} |")
+    return "\n".join(lines) + "\n"
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--env", default="halfcheetah")
+    parser.add_argument("--steps", type=int, default=2_000_000)
+    parser.add_argument("--rows", default=",".join(ROWS))
+    parser.add_argument("--tiny", action="store_true", help="CPU smoke configuration (maze)")
+    parser.add_argument("--out", default=None, help="markdown table path")
+    parser.add_argument("--row", default=None, help=argparse.SUPPRESS)  # child process
+    args = parser.parse_args()
+    if args.tiny and args.env == "halfcheetah":
+        args.env, args.steps = "maze", 640
+    if args.row:
+        print("RESULT " + json.dumps(run_row(args.row, args.env, args.steps, args.tiny)))
+        return
+    import jax
+    device = str(jax.devices()[0].device_kind)
+    results = {}
+    for name in args.rows.split(","):
+        cmd = [sys.executable, __file__, "--row", name, "--env", args.env, "--steps", str(args.steps)]
+        cmd += ["--tiny"] if args.tiny else []
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        found = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")]
+        if proc.returncode or not found:
+            results[name] = {"error": (proc.stderr.strip().splitlines() or ["no output"])[-1]}
+        else:
+            results[name] = json.loads(found[-1][7:])
+        print(name, json.dumps(results[name]), flush=True)
+    table = markdown(results, args, device)
+    print(table)
+    if args.out:
+        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
+        with open(args.out, "w") as f:
+            f.write(table)
+        with open(os.path.splitext(args.out)[0] + ".json", "w") as f:
+            json.dump({"device": device, "results": results, "argv": sys.argv[1:]}, f, indent=2)
+    return results
+
+
+if __name__ == "__main__":
+    main()

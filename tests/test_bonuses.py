@@ -1,0 +1,123 @@
+"""Unit tests for each bonus, on small synthetic batches (no training loop)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from agpo_jax.bonuses import BonusBatch, make_agpo_bonus, make_pofd_bonus, make_rnd_bonus
+from agpo_jax.config import TrainConfig
+from agpo_jax.demos import resolve_demos
+from agpo_jax.trainer import bc, networks
+
+OBS, ACT = 2, 2
+
+
+@pytest.fixture(scope="module")
+def demos():
+    return resolve_demos(TrainConfig(), OBS, ACT)
+
+
+def random_batch(key, shape=(2, 5, 8)):
+    k1, k2, k3 = jax.random.split(key, 3)
+    return BonusBatch(obs=jax.random.uniform(k1, shape + (OBS,)),
+                      action=jax.random.uniform(k2, shape + (ACT,), minval=-1, maxval=1),
+                      next_obs=jax.random.uniform(k3, shape + (OBS,)), done=jnp.zeros(shape))
+
+
+@pytest.mark.parametrize("detector", ["iforest", "ocsvm"])
+def test_agpo_shapes_ranges_and_demo_preference(demos, detector):
+    config = TrainConfig(detector=detector, n_trees=25, ocsvm_samples=256, buffer_size=1024,
+                         buffer_insert=64)
+    bonus = make_agpo_bonus(config, demos.pairs(), OBS)
+    state = jax.jit(bonus.init)(jax.random.PRNGKey(0))
+    state = jax.jit(bonus.warmup)(jax.random.PRNGKey(1), state, random_batch(jax.random.PRNGKey(2)))
+    batch = random_batch(jax.random.PRNGKey(3), (64,))
+    b = np.asarray(bonus.compute(state, batch.obs, batch.action, batch.next_obs))
+    assert b.shape == (64,) and np.all((b >= 0) & (b <= 1))
+    # A_d: demo pairs are less anomalous than random pairs (1 - A_d is higher).
+    from agpo_jax.bonuses.agpo import make_detector, score_standardized
+    det = make_detector(config)
+    demo_anomaly = np.asarray(score_standardized(det, state.demo_detector, jnp.asarray(demos.pairs())))
+    rng = np.random.default_rng(0)
+    random_pairs = np.c_[rng.uniform(0, 1, (2000, OBS)), rng.uniform(-1, 1, (2000, ACT))]
+    random_anomaly = np.asarray(score_standardized(det, state.demo_detector,
+                                                   jnp.asarray(random_pairs, jnp.float32)))
+    assert demo_anomaly.mean() < random_anomaly.mean() - 0.1
+
+
+def test_agpo_refits_quality_detector_only_on_refit_steps(demos):
+    config = TrainConfig(n_trees=10, buffer_size=512, buffer_insert=64, refit_every=3)
+    bonus = make_agpo_bonus(config, demos.pairs(), OBS)
+    state = bonus.warmup(jax.random.PRNGKey(1), bonus.init(jax.random.PRNGKey(0)),
+                         random_batch(jax.random.PRNGKey(2)))
+    update = jax.jit(bonus.update)
+    demo_before = state.demo_detector
+    changed = []
+    for step in range(6):
+        new_state, metrics = update(jax.random.PRNGKey(10 + step), state,
+                                    random_batch(jax.random.PRNGKey(20 + step)), jnp.int32(step))
+        same = jax.tree.all(jax.tree.map(lambda a, b: bool(jnp.array_equal(a, b)),
+                                         state.quality_detector, new_state.quality_detector))
+        changed.append(not same)
+        state = new_state
+    # refit when (update_index + 1) % 3 == 0: steps 2 and 5.
+    assert changed == [False, False, True, False, False, True]
+    assert jax.tree.all(jax.tree.map(lambda a, b: bool(jnp.array_equal(a, b)),
+                                     demo_before, state.demo_detector))  # A_d never changes
+    assert float(metrics["detector/buffer_fill"]) == pytest.approx(7 * 64 / 512)  # warm-up + 6 updates
+
+
+def test_pofd_discriminator_separates_demos_from_random_actions(demos):
+    config = TrainConfig(method="pofd", disc_steps=200, disc_batch=256, disc_learning_rate=3e-3)
+    bonus = make_pofd_bonus(config, demos.pairs())
+    state = bonus.init(jax.random.PRNGKey(0))
+    rng = np.random.default_rng(0)
+    idx = rng.integers(0, demos.num_pairs, 4096)
+    # "Policy" pairs: demo states with uniformly random actions.
+    policy = BonusBatch(obs=jnp.asarray(demos.obs[idx]),
+                        action=jnp.asarray(rng.uniform(-1, 1, (4096, ACT)), jnp.float32),
+                        next_obs=jnp.asarray(demos.obs[idx]), done=jnp.zeros(4096))
+    state, metrics = jax.jit(bonus.update)(jax.random.PRNGKey(1), state, policy, jnp.int32(0))
+    assert float(metrics["pofd/disc_accuracy"]) > 0.75
+    demo_bonus = bonus.compute(state, jnp.asarray(demos.obs), jnp.asarray(demos.action), None)
+    policy_bonus = bonus.compute(state, policy.obs, policy.action, None)
+    assert float(demo_bonus.mean()) > float(policy_bonus.mean()) + 0.3
+    assert float(policy_bonus.min()) >= 0.0
+
+
+def test_rnd_bonus_falls_on_often_seen_states():
+    config = TrainConfig(method="rnd", rnd_steps=50, rnd_batch=128, rnd_learning_rate=3e-3)
+    bonus = make_rnd_bonus(config, OBS, num_envs=8)
+    state = bonus.init(jax.random.PRNGKey(0))
+    seen = BonusBatch(obs=jnp.zeros((4, 5, 8, OBS)), action=jnp.zeros((4, 5, 8, ACT)),
+                      next_obs=0.2 + 0.02 * jax.random.normal(jax.random.PRNGKey(1), (4, 5, 8, OBS)),
+                      done=jnp.zeros((4, 5, 8)))
+    state = bonus.warmup(jax.random.PRNGKey(2), state,
+                         random_batch(jax.random.PRNGKey(3), (4, 5, 8)))
+    probe = jnp.full((1, OBS), 0.2)
+    novel = jnp.full((1, OBS), 0.9)
+    update = jax.jit(bonus.update)
+    first = float(bonus.compute(state, None, None, probe)[0])
+    for step in range(10):
+        state, metrics = update(jax.random.PRNGKey(step), state, seen, jnp.int32(step))
+    after = float(bonus.compute(state, None, None, probe)[0])
+    # The predictor catches up on the seen state; an unseen one stays surprising.
+    assert after < 0.5 * first, (first, after)
+    assert float(bonus.compute(state, None, None, novel)[0]) > 2.0 * after
+    assert float(metrics["rnd/predictor_loss"]) >= 0.0
+
+
+def test_bc_lowers_its_l2_loss(demos):
+    config = TrainConfig(method="ppo_bc", bc_epochs=10)
+    policy = networks.make_policy_network(OBS, ACT, config.policy_hidden)
+    init = bc.make_bc_init(config, policy.apply, demos.obs, demos.action)
+    params = policy.init(jax.random.PRNGKey(0))
+    from agpo_jax.trainer import normalizer
+    stats = normalizer.from_data(jnp.asarray(demos.obs))
+    before = float(bc.bc_loss(policy.apply, params, stats, demos.obs, demos.action))
+    trained, trained_stats = jax.jit(init)(jax.random.PRNGKey(1), params, normalizer.init(OBS))
+    after = float(bc.bc_loss(policy.apply, trained, trained_stats, demos.obs, demos.action))
+    assert after < 0.85 * before  # the demos mix noisy sources, so part of the loss is noise
+    # The normaliser handed to PPO is the demos' (kept consistent between the phases).
+    np.testing.assert_allclose(np.asarray(trained_stats.mean), demos.obs.mean(0), rtol=1e-4)

@@ -1,0 +1,73 @@
+import csv
+import os
+
+import numpy as np
+import pytest
+
+from agpo_jax import train as cli
+
+TINY = ["--env", "maze", "--num-envs", "8", "--batch-size", "8", "--num-minibatches", "2",
+        "--unroll-length", "5", "--update-epochs", "1", "--num-evals", "3", "--num-eval-envs", "2",
+        "--steps", "480", "--n-trees", "5", "--buffer-size", "64", "--buffer-insert", "16",
+        "--policy-hidden", "8", "--value-hidden", "8", "--quiet"]
+
+
+def read_rows(out):
+    with open(os.path.join(out, "metrics.csv")) as f:
+        return list(csv.DictReader(f))
+
+
+def test_cli_smoke_writes_outputs(tmp_path, capsys):
+    out = str(tmp_path / "run")
+    result = cli.run(TINY + ["--seeds", "2", "--out", out, "--tensorboard"])
+    rows = read_rows(out)
+    assert len(rows) == 3 and "return_seed1" in rows[0]
+    for name in ("config.json", "metrics.csv", "learning_curve.png", "checkpoints", "tensorboard"):
+        assert os.path.exists(os.path.join(out, name)), name
+    text = capsys.readouterr().out
+    assert "compile" in text and "demo Source 1" in text and "agpo (iforest)" in text
+    assert result["compile_time"] > 0
+
+
+def test_killed_run_resumes_to_the_same_result(tmp_path):
+    whole, parts = str(tmp_path / "whole"), str(tmp_path / "parts")
+    cli.run(TINY + ["--out", whole, "--no-plot"])
+    cli.run(TINY + ["--out", parts, "--no-plot", "--stop-after", "1"])
+    assert len(read_rows(parts)) == 1
+    cli.run(["--out", parts, "--resume", "--quiet", "--no-plot"])
+    a, b = read_rows(whole), read_rows(parts)
+    assert [r["step"] for r in a] == [r["step"] for r in b]
+    np.testing.assert_allclose([float(r["return_seed0"]) for r in a],
+                               [float(r["return_seed0"]) for r in b], rtol=1e-6)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--env", "nope"], "unknown env 'nope'"),
+    (["--num-envs", "ten"], "expected int"),
+    (["--batch-size", "10", "--num-minibatches", "3"], "not a multiple of num_envs"),
+    (["--steps", "10"], "fewer than one update"),
+    (["--resume"], "--resume needs --out"),
+])
+def test_bad_flags_fail_before_compile(argv, message, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.run(argv)
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_bad_demo_file_is_named(tmp_path, capsys):
+    bad = tmp_path / "bad.npz"
+    np.savez(bad, obs=np.zeros((3, 2)))
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(TINY + ["--demos", str(bad), "--out", str(tmp_path / "r")])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "missing key(s)" in err
+
+
+def test_help_lists_every_config_field(capsys):
+    with pytest.raises(SystemExit):
+        cli.run(["--help"])
+    text = capsys.readouterr().out
+    for flag in ("--bonus-scale", "--refit-every", "--n-trees", "--seeds", "--resume", "--demo-mix"):
+        assert flag in text

@@ -1,0 +1,91 @@
+import glob
+import os
+
+import numpy as np
+import pytest
+
+from agpo_jax import demos as demo_lib
+from agpo_jax.demos import DemoError, maze as maze_demos
+
+
+@pytest.fixture(scope="module")
+def pool():
+    return demo_lib.shipped_pool("maze", 2, 2)
+
+
+def test_every_shipped_pool_loads_with_four_ordered_sources():
+    paths = glob.glob(os.path.join(demo_lib.DATA_DIR, "*_pool.npz"))
+    assert paths
+    for path in paths:
+        data = demo_lib.load(path)
+        returns = data.source_returns()
+        assert data.num_sources == 4
+        assert np.all(np.diff(returns) < 0), (path, returns)  # Source 1 best, strictly ordered
+
+
+def test_maze_sources_are_clearly_ordered_and_match_header(pool):
+    returns = pool.source_returns()
+    assert returns[0] > returns[1] + 0.3 and returns[1] > returns[2] + 0.3
+    assert returns[2] > returns[3] + 3.0
+    recorded = [s["mean_return"] for s in pool.header["sources"]]
+    np.testing.assert_allclose(returns, recorded, rtol=1e-5)
+
+
+def test_default_mix_has_table2_composition(pool):
+    from agpo_jax.config import TrainConfig
+    chosen = demo_lib.resolve_demos(TrainConfig(), 2, 2)
+    counts = chosen.source_counts()
+    assert counts[0] * 4 == counts.sum()  # 1/4 of the trajectories from Source 1
+    assert chosen.mean_return() < chosen.source_returns()[0]
+
+
+def test_demo_mix_gives_the_counts_it_promises(pool):
+    mixed = demo_lib.mix(pool, [2, 0, 3, 1])
+    np.testing.assert_array_equal(mixed.source_counts(), [2, 0, 3, 1])
+    assert mixed.num_trajectories == 6
+    assert set(np.unique(mixed.trajectory)) == set(range(6))
+    with pytest.raises(DemoError, match="asks for 99 trajectories of source 1"):
+        demo_lib.mix(pool, [99])
+
+
+def test_scripted_pool_is_reproducible():
+    a = maze_demos.make_pool(per_source=2, seed=3)
+    b = maze_demos.make_pool(per_source=2, seed=3)
+    np.testing.assert_array_equal(a.obs, b.obs)
+
+
+def test_save_load_round_trip(tmp_path, pool):
+    path = str(tmp_path / "demos.npz")
+    demo_lib.save(path, pool)
+    again = demo_lib.load(path, 2, 2)
+    np.testing.assert_array_equal(again.obs, pool.obs)
+    assert again.header["env"] == "maze" and again.header["version"] == 1
+
+
+def _write(path, **arrays):
+    np.savez(path, **arrays)
+    return str(path)
+
+
+def test_bad_demo_files_are_named(tmp_path, pool):
+    good = dict(obs=pool.obs[:10], action=pool.action[:10], trajectory=np.zeros(10, int),
+                source=np.zeros(10, int), returns=np.zeros(1), header=np.array("{}"))
+    cases = {
+        "missing": (dict(obs=good["obs"]), "missing key(s) action"),
+        "dims": (dict(good, obs=np.zeros((10, 5))), "observations have 5 dimensions but the env expects 2"),
+        "nan": (dict(good, obs=np.where(np.arange(10)[:, None] == 4, np.nan, good["obs"])),
+                "contain NaN or inf (first at row 4)"),
+        "empty": (dict(good, obs=np.zeros((0, 2)), action=np.zeros((0, 2)),
+                       trajectory=np.zeros(0, int), source=np.zeros(0, int)), "empty"),
+        "actions": (dict(good, action=good["action"] * 5), "actions must lie in [-1, 1]"),
+    }
+    for name, (arrays, message) in cases.items():
+        path = _write(tmp_path / f"{name}.npz", **arrays)
+        with pytest.raises(DemoError) as info:
+            demo_lib.load(path, 2, 2)
+        assert path in str(info.value) and message in str(info.value), (name, str(info.value))
+    with pytest.raises(DemoError, match="no such demonstration file"):
+        demo_lib.load(str(tmp_path / "absent.npz"))
+    (tmp_path / "junk.npz").write_text("not a zip")
+    with pytest.raises(DemoError, match="not a readable .npz"):
+        demo_lib.load(str(tmp_path / "junk.npz"))

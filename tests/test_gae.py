@@ -1,0 +1,41 @@
+import numpy as np
+
+from agpo_jax.trainer.gae import compute_gae
+
+
+def reference_gae(rewards, values, next_values, terminated, done, gamma, lam):
+    """A plain Python loop, step by step."""
+    T, B = rewards.shape
+    adv = np.zeros((T, B))
+    for b in range(B):
+        running = 0.0
+        for t in reversed(range(T)):
+            delta = rewards[t, b] + gamma * (1 - terminated[t, b]) * next_values[t, b] - values[t, b]
+            running = delta + gamma * lam * (1 - done[t, b]) * running
+            adv[t, b] = running
+    return adv, adv + values
+
+
+def test_gae_matches_python_loop_with_timeouts_and_terminations():
+    rng = np.random.default_rng(0)
+    T, B = 13, 5
+    rewards, values, next_values = (rng.normal(size=(T, B)) for _ in range(3))
+    terminated = (rng.uniform(size=(T, B)) < 0.1).astype(np.float32)
+    truncated = ((rng.uniform(size=(T, B)) < 0.15) & (terminated == 0)).astype(np.float32)
+    done = np.maximum(terminated, truncated)
+    assert truncated.sum() > 0 and terminated.sum() > 0
+    adv, targets = compute_gae(rewards, values, next_values, terminated, done, 0.97, 0.9)
+    ref_adv, ref_targets = reference_gae(rewards, values, next_values, terminated, done, 0.97, 0.9)
+    np.testing.assert_allclose(np.asarray(adv), ref_adv, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(targets), ref_targets, rtol=1e-5, atol=1e-5)
+
+
+def test_timeout_bootstraps_on_true_next_value():
+    # One step that times out: A = r + gamma V(s') - V(s), not r - V(s).
+    adv, _ = compute_gae(np.array([[1.0]]), np.array([[0.5]]), np.array([[2.0]]),
+                         np.array([[0.0]]), np.array([[1.0]]), 0.9, 0.95)
+    assert float(adv[0, 0]) == np.float32(1.0 + 0.9 * 2.0 - 0.5)
+    # The same step terminating: no bootstrap.
+    adv, _ = compute_gae(np.array([[1.0]]), np.array([[0.5]]), np.array([[2.0]]),
+                         np.array([[1.0]]), np.array([[1.0]]), 0.9, 0.95)
+    assert float(adv[0, 0]) == np.float32(0.5)

@@ -1,0 +1,114 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from agpo_jax import envs
+from agpo_jax.config import TrainConfig
+from agpo_jax.presets import preset
+from agpo_jax.trainer import make_train, networks, normalizer
+
+SMALL = dict(num_envs=16, batch_size=16, unroll_length=10, num_minibatches=4, update_epochs=2,
+             num_evals=2, num_eval_envs=4, policy_hidden=(16,), value_hidden=(16,))
+
+
+def small_config(**overrides):
+    return TrainConfig(**{**SMALL, "method": "ppo", "total_steps": 6_400, **overrides})
+
+
+def test_value_learns_constant_reward_probe():
+    # Reward 1 each step, one constant observation, a time-out every 10 steps. Time-outs
+    # bootstrap on V(s'), and s' looks like s, so the fixed point is V = 1 + gamma V.
+    env = envs.make("probe_constant", length=10)
+    config = small_config(env="probe_constant", total_steps=60_000, discounting=0.9,
+                          normalize_observations=False, learning_rate=3e-3)
+    state, _ = jax.jit(make_train(config, env).train)(jax.random.PRNGKey(0), config.hparams())
+    value_net = networks.make_value_network(1, config.value_hidden)
+    value = float(value_net.apply(state.params["value"], jnp.ones((1, 1)))[0])
+    assert value == pytest.approx(1.0 / (1.0 - 0.9), rel=0.1)
+
+
+def test_policy_learns_target_action_probe():
+    env = envs.make("probe_target")
+    config = small_config(env="probe_target", total_steps=80_000, learning_rate=3e-3,
+                          normalize_observations=False, entropy_cost=0.0, unroll_length=1,
+                          batch_size=64, num_envs=64, num_minibatches=4)
+    trainer = make_train(config, env)
+    state, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(0), config.hparams())
+    logits = trainer.policy_apply(state.params["policy"], jnp.array([[1.0], [-1.0]]))
+    np.testing.assert_allclose(np.asarray(networks.mode(logits))[:, 0], [0.5, -0.5], atol=0.1)
+    assert float(metrics["eval/episode_return"][-1]) > -0.02
+
+
+def test_ppo_learns_open_maze():
+    config = TrainConfig(**{**preset("maze_open"), "env": "maze_open", "method": "ppo"})
+    trainer = make_train(config, envs.make("maze_open"))
+    _, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(0), config.hparams())
+    returns = np.asarray(metrics["train/episode_return"])
+    # Random behaviour never reaches the goal in 300 steps (return -3); a learned policy
+    # reaches it quickly (about +9).
+    assert returns[0] < 0 and returns[-1] > 5.0, returns
+
+
+def test_vmapped_seeds_equal_single_runs():
+    config = small_config(env="maze")
+    trainer = make_train(config, envs.make("maze"))
+    keys = jax.random.split(jax.random.PRNGKey(3), 3)
+    _, swept = jax.jit(jax.vmap(trainer.train, in_axes=(0, None)))(keys, config.hparams())
+    single = jax.jit(trainer.train)
+    for i in range(3):
+        _, alone = single(keys[i], config.hparams())
+        for name in ("eval/episode_return", "train/policy_loss", "train/value_loss"):
+            np.testing.assert_allclose(np.asarray(swept[name][i]), np.asarray(alone[name]),
+                                       rtol=2e-4, atol=1e-5)
+
+
+def test_chunks_equal_train_and_hparams_are_traced():
+    config = small_config(env="maze")
+    trainer = make_train(config, envs.make("maze"))
+    key = jax.random.PRNGKey(1)
+    _, whole = jax.jit(trainer.train)(key, config.hparams())
+    state = jax.jit(trainer.init)(key, config.hparams())
+    chunk = jax.jit(trainer.chunk)
+    for i in range(config.num_evals):
+        state, metrics = chunk(state, config.hparams())
+        np.testing.assert_allclose(np.asarray(metrics["train/value_loss"]),
+                                   np.asarray(whole["train/value_loss"][i]), rtol=1e-5)
+    # A vmap over learning rates runs as one program; different rates give different runs.
+    hp = config.hparams()
+    rates = hp.replace(learning_rate=jnp.array([1e-4, 1e-2]))
+    _, metrics = jax.jit(jax.vmap(trainer.train, in_axes=(None, 0)))(key, rates)
+    assert not np.allclose(np.asarray(metrics["train/value_loss"][0]),
+                           np.asarray(metrics["train/value_loss"][1]))
+
+
+def test_normalizer_matches_numpy():
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(2.0, 3.0, (100, 4)), rng.normal(-1.0, 0.5, (50, 4))
+    stats = normalizer.update(normalizer.update(normalizer.init(4), jnp.asarray(a)), jnp.asarray(b))
+    both = np.concatenate([a, b])
+    np.testing.assert_allclose(np.asarray(stats.mean), both.mean(0), rtol=1e-4)
+    np.testing.assert_allclose(np.asarray(stats.var), both.var(0), rtol=1e-4)
+
+
+def test_log_prob_matches_change_of_variables():
+    logits = jnp.array([[0.3, -0.2, 0.1, 0.4]])
+    raw = jnp.array([[0.5, -1.0]])
+    mean, scale = networks.split_logits(logits)
+    a = np.tanh(np.asarray(raw))
+    gaussian = (-0.5 * ((raw - mean) / scale) ** 2 - jnp.log(scale) - 0.5 * np.log(2 * np.pi)).sum()
+    expected = float(gaussian) - np.log(1 - a**2).sum()
+    assert float(networks.log_prob(logits, raw)[0]) == pytest.approx(expected, rel=1e-5)
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (dict(batch_size=10, num_minibatches=3, num_envs=16), "not a multiple of num_envs"),
+    (dict(env="atari"), "unknown env 'atari'"),
+    (dict(total_steps=100), "fewer than one update"),
+    (dict(method="sac"), "unknown method"),
+    (dict(discounting=1.5), "must lie in \\[0, 1\\]"),
+    (dict(demo_mix="a,b"), "demo_mix"),
+])
+def test_bad_config_is_named(overrides, message):
+    with pytest.raises(ValueError, match=message):
+        small_config(**overrides)
