@@ -76,8 +76,8 @@ def test_chunks_equal_train_and_hparams_are_traced():
                                    np.asarray(whole["train/value_loss"][i]), rtol=1e-5)
     # A vmap over learning rates runs as one program; different rates give different runs.
     hp = config.hparams()
-    rates = hp.replace(learning_rate=jnp.array([1e-4, 1e-2]))
-    _, metrics = jax.jit(jax.vmap(trainer.train, in_axes=(None, 0)))(key, rates)
+    sweep = jax.vmap(lambda rate: trainer.train(key, hp.replace(learning_rate=rate)))
+    _, metrics = jax.jit(sweep)(jnp.array([1e-4, 1e-2]))
     assert not np.allclose(np.asarray(metrics["train/value_loss"][0]),
                            np.asarray(metrics["train/value_loss"][1]))
 

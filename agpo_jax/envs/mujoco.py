@@ -11,6 +11,7 @@ which is what the paper scores them on.
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from agpo_jax.envs.base import Env, State
@@ -50,7 +51,9 @@ class BraxTask(Env):
     def __init__(self, name: str, episode_length: int = 1000, **brax_kwargs):
         self.name = name
         self.brax_env = _make_brax_env(name, **brax_kwargs)
-        self.observation_size = self.brax_env.observation_size
+        # Brax's observation_size runs an eager (slow) reset; the shape alone is enough.
+        obs = jax.eval_shape(self.brax_env.reset, jax.random.PRNGKey(0)).obs
+        self.observation_size = int(obs.shape[-1])
         self.action_size = self.brax_env.action_size
         self.episode_length = episode_length
 
