@@ -66,6 +66,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", default=None,
                      help="output directory (default: runs/<env>_<method>_<time>)")
     run.add_argument("--resume", action="store_true", help="continue the run saved in --out")
+    run.add_argument("--devices", type=int, default=1,
+                     help="local devices to spread the run over (jax.sharding)")
+    run.add_argument("--shard", default="env", choices=("env", "seeds"),
+                     help="with --devices > 1: split the env batch, or the seeds, over devices")
     run.add_argument("--tensorboard", action="store_true", help="also write TensorBoard events")
     run.add_argument("--no-plot", action="store_true", help="skip the learning-curve PNG")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -221,6 +225,12 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     import jax
     import numpy as np
 
+    from agpo_jax import parallel
+    try:
+        parallel.check_layout(args.devices, args.shard, config.num_envs, args.seeds)
+    except ValueError as error:
+        parser.error(str(error))
+
     from agpo_jax import envs
     from agpo_jax.demos import resolve_demos
     from agpo_jax.methods import build
@@ -238,8 +248,11 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
     chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)), donate_argnums=0)
 
+    mesh = parallel.make_mesh(args.devices)
+    place = lambda s: parallel.place_state(s, mesh, args.shard)
+    hparams = parallel.replicate(hparams, mesh)
     t0 = time.time()
-    state = init(keys, hparams)
+    state = place(init(keys, hparams))
     compiled = chunk.lower(state, hparams).compile()
     jax.block_until_ready(state)
     compile_time = time.time() - t0
@@ -247,7 +260,7 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     rows, done_chunks, train_time = [], 0, 0.0
     if args.resume and checkpoint.latest_step(ckpt_dir) is not None:
         state, meta = checkpoint.restore(ckpt_dir, state)
-        state = jax.tree.map(jax.numpy.asarray, state)
+        state = place(state)  # saved on any device count, placed on this run's mesh
         rows, done_chunks, train_time = meta["rows"], meta["chunks"], meta["train_time"]
         print(f"resumed {out} at eval {done_chunks}/{config.num_evals} ({rows[-1]['step']:,} steps)")
     log = RunLog(out, args.seeds, rows, args.tensorboard)

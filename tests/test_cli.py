@@ -31,8 +31,10 @@ def test_cli_smoke_writes_outputs(tmp_path, capsys):
 
 def test_killed_run_resumes_to_the_same_result(tmp_path):
     whole, parts = str(tmp_path / "whole"), str(tmp_path / "parts")
-    cli.run(TINY + ["--out", whole, "--no-plot"])
-    cli.run(TINY + ["--out", parts, "--no-plot", "--stop-after", "1"])
+    # POfD: a bonus with its own trained state, which must resume too.
+    argv = TINY + ["--method", "pofd", "--no-plot"]
+    cli.run(argv + ["--out", whole])
+    cli.run(argv + ["--out", parts, "--stop-after", "1"])
     assert len(read_rows(parts)) == 1
     cli.run(["--out", parts, "--resume", "--quiet", "--no-plot"])
     a, b = read_rows(whole), read_rows(parts)
