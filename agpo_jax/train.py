@@ -75,6 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument("--checkpoint-every", type=int, default=1, metavar="N",
                      help="save a checkpoint every N evals (and always after the last)")
+    run.add_argument("--no-checkpoint", action="store_true",
+                     help="write no checkpoints (a benchmark run that won't be resumed)")
     run.add_argument("--stop-after", type=int, default=None, metavar="N",
                      help="stop after N evals of this invocation (the run stays resumable)")
     fields = parser.add_argument_group("config fields (defaults before the task's preset)")
@@ -282,7 +284,7 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
         sps = args.seeds * config.steps_per_eval / max(elapsed, 1e-9)
         bar.set_postfix_str(f"{sps:,.0f} steps/s, eval {row['task_return_mean']:.2f}")
         bar.update(1)
-        if (index + 1) % max(args.checkpoint_every, 1) and index + 1 != last:
+        if args.no_checkpoint or ((index + 1) % max(args.checkpoint_every, 1) and index + 1 != last):
             continue
         checkpoint.save(ckpt_dir, index + 1, state,
                         {"rows": log.rows, "chunks": index + 1, "train_time": train_time,
