@@ -225,7 +225,6 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     # Everything below may be slow; all checks that can fail on bad input are done by now,
     # except the demo file, which is read (and checked) before any compile.
     import jax
-    import numpy as np
 
     from agpo_jax import parallel
     try:

@@ -49,7 +49,6 @@ def _config(env, steps, tiny, **changes):
 
 def row_raw(env_name, steps, tiny):
     import jax
-    import jax.numpy as jnp
     from agpo_jax import envs
 
     config = _config(env_name, steps, tiny)

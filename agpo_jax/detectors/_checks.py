@@ -52,3 +52,13 @@ def check_data(x, *, name: str = "x", mask=None) -> None:
         raise ValueError(
                 f"{name} contains {int(bad.sum())} non-finite value(s) ({kind} first at valid row {r}, "
                 f"column {c}); drop or impute those rows before fitting.")
+
+
+def prepare(x, mask=None):
+    """Checks the data on host, then returns (x as float32 [N, F], valid rows [N] bool)."""
+    import jax.numpy as jnp
+
+    check_data(x, name="x", mask=mask)
+    x = jnp.asarray(x, jnp.float32)
+    valid = jnp.ones(x.shape[0], bool) if mask is None else jnp.asarray(mask, bool)
+    return x, valid

@@ -22,7 +22,7 @@ from typing import NamedTuple, Optional
 import jax
 import jax.numpy as jnp
 
-from agpo_jax.detectors._checks import check_data
+from agpo_jax.detectors._checks import prepare
 from agpo_jax.detectors._sampling import draw_subsample
 
 EULER_GAMMA = 0.5772156649015329
@@ -133,9 +133,7 @@ def fit(key: jax.Array, x: jax.Array, *, n_trees: int = 100, sample_size: int = 
         raise ValueError(f"sample_size must be an int >= 2; got {sample_size!r}.")
     if not isinstance(n_trees, int) or n_trees < 1:
         raise ValueError(f"n_trees must be a positive int; got {n_trees!r}.")
-    check_data(x, name="x", mask=mask)
-    x = jnp.asarray(x, jnp.float32)
-    valid = jnp.ones(x.shape[0], bool) if mask is None else jnp.asarray(mask, bool)
+    x, valid = prepare(x, mask)
     return _fit(key, x, valid, n_trees=n_trees, sample_size=sample_size)
 
 

@@ -29,7 +29,7 @@ from typing import NamedTuple, Optional, Union
 import jax
 import jax.numpy as jnp
 
-from agpo_jax.detectors._checks import check_data
+from agpo_jax.detectors._checks import prepare
 from agpo_jax.detectors._sampling import draw_subsample
 
 
@@ -155,9 +155,7 @@ def fit(key: jax.Array, x: jax.Array, *, nu: float = 0.5, gamma: Union[str, floa
         raise ValueError(f"gamma must be positive; got {gamma!r}.")
     if not isinstance(max_samples, int) or max_samples < 2:
         raise ValueError(f"max_samples must be an int >= 2; got {max_samples!r}.")
-    check_data(x, name="x", mask=mask)
-    x = jnp.asarray(x, jnp.float32)
-    valid = jnp.ones(x.shape[0], bool) if mask is None else jnp.asarray(mask, bool)
+    x, valid = prepare(x, mask)
     scale_gamma = isinstance(gamma, str)
     return _fit(key, x, valid, jnp.asarray(nu, jnp.float32),
                 jnp.asarray(0.0 if scale_gamma else gamma, jnp.float32), scale_gamma=scale_gamma,

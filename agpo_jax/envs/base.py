@@ -51,3 +51,10 @@ class Env:
     @property
     def unwrapped(self) -> "Env":
         return self
+
+
+def from_backend(inner, previous: "State | None" = None) -> State:
+    """Wraps a Brax or Playground state (obs, reward, done fields) as ours, keeping our info."""
+    info = {} if previous is None else previous.info
+    return State(physics=inner, obs=inner.obs, reward=inner.reward, done=inner.done,
+                 metrics={"task_reward": inner.reward}, info=info)

@@ -6,7 +6,7 @@ GPU machine, so every task here is loaded with `config_overrides={"impl": "jax"}
 
 from __future__ import annotations
 
-from agpo_jax.envs.base import Env, State
+from agpo_jax.envs.base import Env, from_backend
 
 PLAYGROUND_NAMES = {
     "cartpole_swingup": "CartpoleSwingup",
@@ -29,13 +29,8 @@ class PlaygroundTask(Env):
         self.action_size = int(self.playground_env.action_size)
         self.episode_length = int(episode_length or self.config.episode_length)
 
-    def _wrap(self, inner, previous: State | None = None) -> State:
-        info = {} if previous is None else previous.info
-        return State(physics=inner, obs=inner.obs, reward=inner.reward, done=inner.done,
-                     metrics={"task_reward": inner.reward}, info=info)
-
     def reset(self, key):
-        return self._wrap(self.playground_env.reset(key))
+        return from_backend(self.playground_env.reset(key))
 
     def step(self, state, action):
-        return self._wrap(self.playground_env.step(state.physics, action), state)
+        return from_backend(self.playground_env.step(state.physics, action), state)

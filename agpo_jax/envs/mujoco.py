@@ -14,7 +14,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from agpo_jax.envs.base import Env, State
+from agpo_jax.envs.base import Env, State, from_backend
 
 # Brax names for our tasks; swimmer runs Brax's swimmer model on the MJX pipeline.
 BRAX_NAMES = {"halfcheetah": "halfcheetah", "hopper": "hopper", "reacher": "reacher",
@@ -57,16 +57,11 @@ class BraxTask(Env):
         self.action_size = self.brax_env.action_size
         self.episode_length = episode_length
 
-    def _wrap(self, inner, previous: State | None = None) -> State:
-        info = {} if previous is None else previous.info
-        return State(physics=inner, obs=inner.obs, reward=inner.reward, done=inner.done,
-                     metrics={"task_reward": inner.reward}, info=info)
-
     def reset(self, key):
-        return self._wrap(self.brax_env.reset(key))
+        return from_backend(self.brax_env.reset(key))
 
     def step(self, state, action):
-        return self._wrap(self.brax_env.step(state.physics, action), state)
+        return from_backend(self.brax_env.step(state.physics, action), state)
 
 
 class SparseForward(Env):

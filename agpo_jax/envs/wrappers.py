@@ -11,7 +11,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from agpo_jax.envs.base import Env, State
+from agpo_jax.envs.base import Env
 
 
 class Wrapper(Env):

@@ -1,0 +1,163 @@
+"""The paper's Fig. 5 grid, one (task, method) cell per call, resumable across sessions.
+
+Each call runs one cell: `--seeds` seeds (default 5) vmapped in one program, for the
+paper's budget (20M env steps; 10M for reacher), with the task's preset. It writes
+`experiments/results/fig5/<task>__<method>.json`: the learning curve per seed, the
+device, the GPU-minutes, the command and the commit. A cell already recorded is
+skipped, so the grid fills over many sessions.
+
+    python experiments/fig5.py --task halfcheetah --method agpo-iforest
+    python experiments/fig5.py --list                       # what is done, what is left
+    python experiments/fig5.py --plot                       # PNG per task, mean ± std over seeds
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import subprocess
+import sys
+import time
+
+TASKS = ("halfcheetah", "hopper", "reacher", "swimmer", "walker2d", "halfcheetah_sparse",
+         "walker2d_sparse", "cartpole_swingup_sparse", "finger_spin")
+METHODS = ("ppo", "ppo_bc", "pofd", "rnd", "agpo-iforest", "agpo-ocsvm")
+RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "fig5")
+
+
+def cell_path(task: str, method: str, results: str = RESULTS) -> str:
+    return os.path.join(results, f"{task}__{method}.json")
+
+
+def paper_steps(task: str) -> int:
+    return 10_000_000 if task == "reacher" else 20_000_000
+
+
+def run_cell(task, method, seeds, steps, overrides, results):
+    import jax
+    import numpy as np
+
+    from agpo_jax.config import TrainConfig
+    from agpo_jax.methods import build
+    from agpo_jax.presets import preset
+
+    name, _, detector = method.partition("-")
+    values = dict(preset(task), env=task, method=name, total_steps=steps, **overrides)
+    if detector:
+        values["detector"] = detector
+    config = TrainConfig(**values)
+    trainer = build(config)
+    keys = jax.random.split(jax.random.PRNGKey(config.seed), seeds)
+    t0 = time.time()
+    train = jax.jit(jax.vmap(trainer.train, in_axes=(0, None))).lower(keys, config.hparams()).compile()
+    compile_s = time.time() - t0
+    t0 = time.time()
+    _, metrics = train(keys, config.hparams())
+    metrics = jax.device_get(metrics)
+    train_s = time.time() - t0
+    record = {
+        "task": task, "method": method, "seeds": seeds, "env_steps_per_seed": int(
+            np.asarray(metrics["env_steps"])[0, -1]),
+        "steps": np.asarray(metrics["env_steps"])[0].tolist(),
+        "task_return": np.asarray(metrics["eval/task_return"]).T.tolist(),  # [evals][seeds]
+        "episode_return": np.asarray(metrics["eval/episode_return"]).T.tolist(),
+        "final_mean": float(np.mean(metrics["eval/task_return"][:, -1])),
+        "final_std": float(np.std(metrics["eval/task_return"][:, -1])),
+        "compile_s": compile_s, "train_s": train_s,
+        "gpu_minutes": (compile_s + train_s) / 60.0,
+        "device": str(jax.devices()[0].device_kind),
+        "date": datetime.date.today().isoformat(),
+        "command": "python experiments/fig5.py " + " ".join(sys.argv[1:]),
+        "commit": subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                                 text=True).stdout.strip() or "unknown",
+        "config": config.to_dict(),
+    }
+    os.makedirs(results, exist_ok=True)
+    path = cell_path(task, method, results)
+    with open(path + ".tmp", "w") as f:
+        json.dump(record, f, indent=1)
+    os.replace(path + ".tmp", path)
+    return record
+
+
+def plot(results):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    written = []
+    for task in TASKS:
+        cells = [(m, cell_path(task, m, results)) for m in METHODS]
+        cells = [(m, p) for m, p in cells if os.path.exists(p)]
+        if not cells:
+            continue
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for method, path in cells:
+            with open(path) as f:
+                rec = json.load(f)
+            steps = np.array(rec["steps"])
+            returns = np.array(rec["task_return"])
+            mean, std = returns.mean(1), returns.std(1)
+            ax.plot(steps, mean, label=method)
+            ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
+        ax.set_title(task)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("eval return (dense)")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        out = os.path.join(results, f"{task}.png")
+        fig.savefig(out, dpi=100)
+        plt.close(fig)
+        written.append(out)
+    return written
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--task", choices=TASKS + ("maze",))
+    parser.add_argument("--method", choices=METHODS)
+    parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--steps", type=int, default=None, help="default: the paper's budget")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="config override (for smoke runs), e.g. --set num_envs=16")
+    parser.add_argument("--results", default=RESULTS)
+    parser.add_argument("--list", action="store_true")
+    parser.add_argument("--plot", action="store_true")
+    args = parser.parse_args(argv)
+    if args.list:
+        for task in TASKS:
+            done = [m for m in METHODS if os.path.exists(cell_path(task, m, args.results))]
+            print(f"{task:26s} done: {', '.join(done) or '-'}")
+        return None
+    if args.plot:
+        for path in plot(args.results):
+            print(path)
+        return None
+    if not (args.task and args.method):
+        parser.error("give --task and --method (or --list / --plot)")
+    path = cell_path(args.task, args.method, args.results)
+    if os.path.exists(path):
+        print(f"{path} is already recorded; skipping")
+        return None
+    from agpo_jax.config import TrainConfig
+    fields = {f: type(getattr(TrainConfig, f)) for f in TrainConfig.__dataclass_fields__}
+    overrides = {}
+    for item in args.set:
+        key, _, value = item.partition("=")
+        if key not in fields:
+            parser.error(f"--set {item}: unknown config field {key!r}")
+        overrides[key] = tuple(int(v) for v in value.split(",")) if fields[key] is tuple \
+            else fields[key](value)
+    steps = args.steps or paper_steps(args.task)
+    record = run_cell(args.task, args.method, args.seeds, steps, overrides, args.results)
+    print(f"{args.task} {args.method}: final {record['final_mean']:.1f} ± {record['final_std']:.1f} "
+          f"({args.seeds} seeds, {record['env_steps_per_seed']:,} steps, "
+          f"{record['gpu_minutes']:.2f} device-minutes on {record['device']})")
+    return record
+
+
+if __name__ == "__main__":
+    main()
