@@ -89,7 +89,7 @@ def plot(results):
     import numpy as np
 
     written = []
-    for task in TASKS:
+    for task in TASKS + ("maze",):
         cells = [(m, cell_path(task, m, results)) for m in METHODS]
         cells = [(m, p) for m, p in cells if os.path.exists(p)]
         if not cells:
