@@ -15,6 +15,9 @@ $(STAMP): $(BIN)/python pyproject.toml
 	$(BIN)/python -m pip install -q -e ".[test]"
 	touch $(STAMP)
 
+# The main job: AGPO (iforest) on the maze, 3 vmapped seeds (one seed alone often misses the goal).
+ARGS ?= --seeds 3
+
 train: $(STAMP)
 	$(BIN)/python -m agpo_jax.train $(ARGS)
 
