@@ -10,7 +10,6 @@ so a killed run never leaves a half-written checkpoint.
 
 from __future__ import annotations
 
-import json
 import os
 from typing import Any, Optional, Tuple
 
@@ -66,7 +65,3 @@ def restore(directory: str, template: Any, step: Optional[int] = None) -> Tuple[
                              f"{np.shape(leaf)}; resume with the same config and seed count")
     return jax.tree.unflatten(treedef, values), meta
 
-
-def config_json(path: str) -> dict:
-    with open(path) as f:
-        return json.load(f)

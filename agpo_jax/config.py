@@ -204,9 +204,3 @@ class TrainConfig:
         values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
         return cls(**values)
 
-
-def total_env_steps(config: TrainConfig) -> int:
-    """Env steps a full run takes (rounded down to whole evaluation periods)."""
-    return config.num_evals * config.steps_per_eval
-
-

@@ -60,7 +60,3 @@ def zero_bonus() -> Bonus:
     return Bonus(init=lambda key: (), warmup=lambda key, state, batch: state,
                  compute=compute, update=update)
 
-
-def minibatch_indices(key: jax.Array, n_rows: int, batch: int, steps: int) -> jax.Array:
-    """[steps, batch] row indices drawn uniformly (with replacement across steps)."""
-    return jax.random.randint(key, (steps, batch), 0, n_rows)
