@@ -68,12 +68,12 @@ class Trainer(NamedTuple):
     config: TrainConfig
 
 
-def make_policy_fn(policy_apply, obs_stats_normalize: bool):
+def make_policy_fn(policy_apply, normalize_observations: bool):
     """make_inference_fn in Brax's sense: (params, obs_stats) -> obs -> deterministic action."""
 
     def make(params, obs_stats):
         def act(obs):
-            if obs_stats_normalize:
+            if normalize_observations:
                 obs = normalizer.normalize(obs_stats, obs)
             return networks.mode(policy_apply(params, obs))
         return act
@@ -102,6 +102,7 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
     optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm),
                             optax.scale_by_adam(eps=1e-5))
     num_envs, unroll, unrolls = config.num_envs, config.unroll_length, config.unrolls_per_update
+    make_policy = make_policy_fn(policy_net.apply, config.normalize_observations)
 
     def _normalize(stats, obs):
         return normalizer.normalize(stats, obs) if config.normalize_observations else obs
@@ -218,11 +219,11 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         """Deterministic episodes on num_eval_envs fresh envs, inside the program."""
         env_state = eval_env.reset(jax.random.split(key, config.num_eval_envs))
         zeros = jnp.zeros(config.num_eval_envs)
+        policy = make_policy(params["policy"], obs_stats)
 
         def step(carry, _):
             env_state, ret, task_ret, length, alive = carry
-            logits = policy_net.apply(params["policy"], _normalize(obs_stats, env_state.obs))
-            env_state = eval_env.step(env_state, networks.mode(logits))
+            env_state = eval_env.step(env_state, policy(env_state.obs))
             ret = ret + alive * env_state.reward
             task_ret = task_ret + alive * env_state.metrics["task_reward"]
             length = length + alive
