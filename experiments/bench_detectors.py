@@ -22,6 +22,13 @@ import time
 import numpy as np
 
 
+def _commit():
+    """The commit under test: $AGPO_COMMIT where the tree travelled without .git (the device)."""
+    found = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                           text=True).stdout.strip()
+    return found or os.environ.get("AGPO_COMMIT", "unknown")
+
+
 def timed(fn, repeats=3):
     best = float("inf")
     out = None
@@ -78,8 +85,7 @@ def main():
                          solver_steps=int(params.n_iter)))
         print(json.dumps(rows[-2]), json.dumps(rows[-1]), flush=True)
 
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True).stdout.strip() or "unknown"
+    commit = _commit()
     lines = [f"# bench_detectors: {args.features} features, {args.trees} trees, psi 256; "
              f"one-class SVM on {args.svm_samples} rows", "",
              f"- device: {device} (ours); scikit-learn on the same machine's {os.cpu_count()} CPUs, n_jobs=-1",

@@ -149,8 +149,9 @@ def run_row(name, env_name, steps, tiny):
 
 
 def markdown(results, args, device):
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True).stdout.strip() or "unknown"
+    found = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                           text=True).stdout.strip()
+    commit = found or os.environ.get("AGPO_COMMIT", "unknown")
     lines = [f"# bench_train: {args.env}, {args.steps:,} env steps per seed", "",
              f"- device: {device}", f"- date: {datetime.date.today().isoformat()}",
              f"- commit: {commit}", f"- command: `python experiments/bench_train.py {' '.join(sys.argv[1:])}`",
@@ -173,6 +174,8 @@ def main():
     parser.add_argument("--rows", default=",".join(ROWS))
     parser.add_argument("--tiny", action="store_true", help="CPU smoke configuration (maze)")
     parser.add_argument("--out", default=None, help="markdown table path")
+    parser.add_argument("--log-dir", default=None, help="keep each row's stderr here")
+    parser.add_argument("--row-timeout", type=float, default=None, help="seconds per row")
     parser.add_argument("--row", default=None, help=argparse.SUPPRESS)  # child process
     args = parser.parse_args()
     if args.tiny and args.env == "halfcheetah":
@@ -186,13 +189,27 @@ def main():
     for name in args.rows.split(","):
         cmd = [sys.executable, __file__, "--row", name, "--env", args.env, "--steps", str(args.steps)]
         cmd += ["--tiny"] if args.tiny else []
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        found = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")]
-        if proc.returncode or not found:
-            results[name] = {"error": (proc.stderr.strip().splitlines() or ["no output"])[-1]}
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.row_timeout)
+            stdout, stderr, failed = proc.stdout, proc.stderr, proc.returncode != 0
+        except subprocess.TimeoutExpired as timeout:
+            stdout, stderr, failed = timeout.stdout or "", f"timed out after {args.row_timeout} s", True
+            stdout = stdout.decode() if isinstance(stdout, bytes) else stdout
+        if args.log_dir:
+            os.makedirs(args.log_dir, exist_ok=True)
+            with open(os.path.join(args.log_dir, f"{name}.log"), "w") as f:
+                f.write(stdout + "\n--- stderr ---\n" + stderr)
+        found = [l for l in stdout.splitlines() if l.startswith("RESULT ")]
+        if failed or not found:
+            results[name] = {"error": (stderr.strip().splitlines() or ["no output"])[-1]}
         else:
             results[name] = json.loads(found[-1][7:])
         print(name, json.dumps(results[name]), flush=True)
+        _write(results, args, device)  # after every row, so that a cut-off run keeps what it measured
+    return results
+
+
+def _write(results, args, device):
     table = markdown(results, args, device)
     print(table)
     if args.out:
@@ -201,7 +218,6 @@ def main():
             f.write(table)
         with open(os.path.splitext(args.out)[0] + ".json", "w") as f:
             json.dump({"device": device, "results": results, "argv": sys.argv[1:]}, f, indent=2)
-    return results
 
 
 if __name__ == "__main__":
