@@ -148,13 +148,12 @@ class TrainConfig:
         if self.entropy_cost < 0 or self.value_cost < 0 or self.bonus_scale < 0:
             fail("entropy_cost/value_cost/bonus_scale", "must be >= 0", "Use a non-negative value.")
         if self.demo_mix:
+            from agpo_jax.demos import DemoError, parse_mix
             try:
-                counts = [int(c) for c in self.demo_mix.split(",")]
-            except ValueError:
-                counts = []
-            if not counts or any(c < 0 for c in counts) or sum(counts) == 0:
-                fail("demo_mix", f"{self.demo_mix!r} is not a list of trajectory counts",
-                     "Write it as counts per source, e.g. 5,5,5,5.")
+                parse_mix(self.demo_mix)
+            except DemoError as error:
+                fail("demo_mix", str(error), "Write it as counts per source, e.g. 5,5,5,5, "
+                     "or name a Table 3 set, demo1 .. demo5.")
 
     # Derived counts (static).
     @property

@@ -26,7 +26,7 @@ FIELD_HELP = {
     "total_steps": "env steps per seed (alias --steps)",
     "bonus_scale": "beta (AGPO), lambda (POfD), intrinsic coefficient (RND)",
     "demos": "path to a demo .npz (default: the task's shipped pool)",
-    "demo_mix": "trajectories per source drawn from the demos, e.g. 5,5,5,5",
+    "demo_mix": "trajectories per source drawn from the demos, e.g. 5,5,5,5, or a Table 3 set demo1..demo5",
     "method": "ppo | ppo_bc | pofd | rnd | agpo",
     "detector": "iforest | ocsvm (AGPO's A_d and A_q)",
 }

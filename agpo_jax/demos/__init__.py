@@ -12,18 +12,55 @@ from __future__ import annotations
 
 import os
 
-from agpo_jax.demos.dataset import (DemoError, Demos, from_trajectories, load, mix, parse_mix,
-                                    save, select_trajectories, validate)
+from agpo_jax.demos.dataset import (DemoError, Demos, from_trajectories, load, mix, save,
+                                    select_trajectories, validate)
 
 DATA_DIR = os.path.join(os.path.dirname(os.path.dirname(__file__)), "data")
-DEFAULT_MIX = {"maze": (5, 5, 5, 5)}
+# The paper's Table 2: trajectories per source in each task's default demo set. Most rows
+# are 5 per source (1/4 from Source 1); Hopper and Walker2d list their own counts.
+DEFAULT_MIX = {"maze": (5, 5, 5, 5), "halfcheetah": (5, 5, 5, 5), "hopper": (4, 6, 8, 10),
+               "reacher": (5, 5, 5, 5), "swimmer": (5, 5, 5, 5), "walker2d": (5, 7, 6, 10),
+               "cartpole_swingup": (5, 5, 5, 5), "finger_spin": (5, 5, 5, 5)}
+# The paper's Table 3 (Demo 1-5): 20 trajectories each, so the same number of state-action
+# pairs on tasks of fixed episode length, with Source 1's share rising from 1/4 to all.
+# The counts are ours (the paper gives only each set's mean return); one rule for both tasks.
+TABLE3 = {"demo1": (5, 5, 5, 5), "demo2": (7, 5, 4, 4), "demo3": (10, 4, 3, 3),
+          "demo4": (12, 4, 2, 2), "demo5": (20, 0, 0, 0)}
+TABLE3_TASKS = ("halfcheetah", "cartpole_swingup")
+# Trajectories per source that make_demos.py writes into a pool: enough for Table 2 and 3.
+POOL_COUNTS = (20, 10, 10, 10)
 # Sparse tasks learn from their dense tasks' demos, as the paper does.
 POOL_OF = {"maze": "maze", "halfcheetah_sparse": "halfcheetah", "walker2d_sparse": "walker2d",
            "cartpole_swingup_sparse": "cartpole_swingup"}
 
 
+def pool_name(env_name: str) -> str:
+    """The task whose pool `env_name` learns from (a sparse task uses its dense task's)."""
+    return POOL_OF.get(env_name, env_name)
+
+
 def pool_path(env_name: str) -> str:
-    return os.path.join(DATA_DIR, f"{POOL_OF.get(env_name, env_name)}_pool.npz")
+    return os.path.join(DATA_DIR, f"{pool_name(env_name)}_pool.npz")
+
+
+def sources_path(env_name: str) -> str:
+    """The file of the source policies behind a shipped pool (see demos/policies.py)."""
+    return os.path.join(DATA_DIR, f"{pool_name(env_name)}_sources.npz")
+
+
+def parse_mix(text: str) -> list[int]:
+    """'5,5,5,5' (trajectories per source) or a Table 3 preset name, 'demo1' .. 'demo5'."""
+    name = text.strip().lower()
+    if name in TABLE3:
+        return list(TABLE3[name])
+    try:
+        counts = [int(c) for c in text.split(",")]
+    except ValueError:
+        counts = []
+    if not counts or any(c < 0 for c in counts) or sum(counts) == 0:
+        raise DemoError(f"demo mix {text!r} is neither trajectory counts per source (e.g. 5,5,5,5) "
+                        f"nor one of the Table 3 presets {', '.join(TABLE3)}")
+    return counts
 
 
 def shipped_pool(env_name: str, obs_size=None, action_size=None) -> Demos:
@@ -43,10 +80,11 @@ def resolve_demos(config, obs_size: int, action_size: int) -> Demos:
         return demos
     pool = shipped_pool(config.env, obs_size, action_size)
     counts = parse_mix(config.demo_mix) if config.demo_mix else DEFAULT_MIX.get(
-        POOL_OF.get(config.env, config.env), (5, 5, 5, 5))
+        pool_name(config.env), (5, 5, 5, 5))
     return mix(pool, counts, seed=0)
 
 
-__all__ = ["DATA_DIR", "DEFAULT_MIX", "DemoError", "Demos", "from_trajectories", "load", "mix",
-           "parse_mix", "pool_path", "resolve_demos", "save", "select_trajectories",
-           "shipped_pool", "validate"]
+__all__ = ["DATA_DIR", "DEFAULT_MIX", "POOL_COUNTS", "TABLE3", "TABLE3_TASKS", "DemoError", "Demos",
+           "from_trajectories", "load", "mix", "parse_mix", "pool_name", "pool_path",
+           "resolve_demos", "save", "select_trajectories", "shipped_pool", "sources_path",
+           "validate"]

@@ -182,6 +182,3 @@ def mix(pool: Demos, counts: Sequence[int], seed: int = 0) -> Demos:
     out = select_trajectories(pool, chosen)
     return dataclasses.replace(out, header=dict(out.header, mix=counts))
 
-
-def parse_mix(text: str) -> list[int]:
-    return [int(c) for c in text.split(",")]

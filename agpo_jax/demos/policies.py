@@ -1,0 +1,84 @@
+"""Demonstrator policies: the trained sources behind a pool, saved with it and reloadable.
+
+File format (`<task>_sources.npz`):
+    header             JSON: {"env", "obs_size", "action_size", "policy_hidden",
+                       "normalize_observations", "sources": [{"name", "mean_return", ...}]}
+    s{k}_leaf{i}       the policy parameters of source k (0 is Source 1), flattened in
+                       the order of `jax.tree.leaves` of a freshly initialised network
+    s{k}_obs_mean / s{k}_obs_var   the observation normaliser of source k
+
+    policy = load_policy(path, source=0)       # -> SourcePolicy
+    act = policy.act                           # obs [..., obs_size] -> action in [-1, 1]
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from typing import Any, Dict, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from agpo_jax.demos.dataset import DemoError
+from agpo_jax.trainer import networks, normalizer
+from agpo_jax.trainer.ppo import make_policy_fn
+
+
+class SourcePolicy(NamedTuple):
+    params: Any                     # the policy network's parameters
+    obs_stats: normalizer.RunningStats
+    act: Any                        # deterministic obs -> action
+    info: Dict[str, Any]            # this source's header entry
+
+
+def _network(header):
+    return networks.make_policy_network(header["obs_size"], header["action_size"],
+                                        tuple(header["policy_hidden"]))
+
+
+def save_policies(path: str, header: Dict[str, Any], params: Sequence[Any],
+                  obs_stats: Sequence[normalizer.RunningStats]) -> None:
+    """Writes the sources' policies atomically. header["sources"] describes each, in order."""
+    if not len(params) == len(obs_stats) == len(header["sources"]):
+        raise ValueError("one params tree, one normaliser and one header entry per source")
+    arrays = {"header": np.array(json.dumps(header))}
+    for k, (p, stats) in enumerate(zip(params, obs_stats)):
+        for i, leaf in enumerate(jax.tree.leaves(p)):
+            arrays[f"s{k}_leaf{i}"] = np.asarray(leaf, np.float32)
+        arrays[f"s{k}_obs_mean"] = np.asarray(stats.mean, np.float32)
+        arrays[f"s{k}_obs_var"] = np.asarray(stats.var, np.float32)
+    tmp = f"{path}.tmp.npz"
+    np.savez_compressed(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+def read_header(path: str) -> Dict[str, Any]:
+    if not os.path.exists(path):
+        raise DemoError(f"{path}: no such source-policy file")
+    with np.load(path, allow_pickle=False) as data:
+        return json.loads(str(data["header"]))
+
+
+def load_policy(path: str, source: int = 0) -> SourcePolicy:
+    """Source `source` (0 is Source 1) of a policy file, with its deterministic act function."""
+    header = read_header(path)
+    if not 0 <= source < len(header["sources"]):
+        raise DemoError(f"{path}: has sources 0..{len(header['sources']) - 1}, not {source}")
+    network = _network(header)
+    template = network.init(jax.random.PRNGKey(0))
+    leaves, treedef = jax.tree.flatten(template)
+    with np.load(path, allow_pickle=False) as data:
+        loaded = []
+        for i, leaf in enumerate(leaves):
+            name = f"s{source}_leaf{i}"
+            if name not in data.files or data[name].shape != leaf.shape:
+                raise DemoError(f"{path}: {name} is missing or not of shape {leaf.shape}; the file "
+                                f"does not match a policy of hidden sizes {header['policy_hidden']}")
+            loaded.append(jnp.asarray(data[name]))
+        stats = normalizer.RunningStats(jnp.asarray(data[f"s{source}_obs_mean"]),
+                                        jnp.asarray(data[f"s{source}_obs_var"]), jnp.ones(()))
+    params = jax.tree.unflatten(treedef, loaded)
+    act = make_policy_fn(network.apply, header["normalize_observations"])(params, stats)
+    return SourcePolicy(params, stats, act, dict(header["sources"][source]))

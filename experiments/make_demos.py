@@ -1,0 +1,245 @@
+"""Makes a task's imperfect demonstrators and its demo pool (issue 5). Runs on the GPU.
+
+For one dense task it:
+  1. trains PPO with the task's preset, `--seeds` seeds vmapped in one program, and keeps
+     the policy (parameters and observation normaliser) of every seed at every eval;
+  2. picks four sources of distinct quality from those snapshots: Source 1 is the best
+     one; Sources 2-4 are the snapshots whose eval returns lie nearest to 45%, 30% and
+     15% of the way from the worst snapshot's return to the best's (checkpoints early in
+     training and other seeds, as in the paper's Table 1);
+  3. rolls out `POOL_COUNTS` deterministic episodes of each source (at least 10) and
+     records each source's mean return and std over them;
+  4. writes `<task>_pool.npz` (the demo format of agpo_jax/demos/dataset.py),
+     `<task>_sources.npz` (the four policies, agpo_jax/demos/policies.py),
+     `<task>_train.csv` (the PPO learning curve per seed) and `<task>_demos.json`
+     (timings, the choice of sources and the reload check);
+  5. reloads each source from the written file, rolls out fresh episodes and compares
+     their mean return with the recorded one (the reload check).
+
+    python experiments/make_demos.py --task halfcheetah --out /tmp/demos   # on the device
+    python experiments/make_demos.py --tiny --out /tmp/demos               # CPU smoke (maze)
+
+Copy the pool and sources files into agpo_jax/data/ and the rest into
+experiments/results/demos/.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import datetime
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+TASKS = ("halfcheetah", "hopper", "reacher", "swimmer", "walker2d", "cartpole_swingup",
+         "finger_spin")
+FRACTIONS = (0.45, 0.30, 0.15)  # where Sources 2-4 sit between the worst and the best snapshot
+
+
+def _commit():
+    found = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                           text=True).stdout.strip()
+    return found or os.environ.get("AGPO_COMMIT", "unknown")
+
+
+def choose_sources(eval_returns: np.ndarray, fractions=FRACTIONS):
+    """eval_returns [evals, seeds] -> four (eval index, seed) snapshots, Source 1 first.
+
+    Source 1 is the best snapshot; each other source is the unused snapshot whose return
+    lies nearest to worst + fraction * (best - worst)."""
+    flat = [(float(eval_returns[e, s]), e, s) for e in range(eval_returns.shape[0])
+            for s in range(eval_returns.shape[1])]
+    best = max(flat)
+    worst = min(flat)[0]
+    chosen = [best]
+    for fraction in fractions:
+        target = worst + fraction * (best[0] - worst)
+        rest = [c for c in flat if c[1:] not in [x[1:] for x in chosen]]
+        chosen.append(min(rest, key=lambda c: (abs(c[0] - target), -c[1])))
+    return [(e, s) for _, e, s in chosen]
+
+
+def train_snapshots(config, seeds, log, time_budget, t_start):
+    """PPO with `seeds` vmapped seeds; yields host copies of each eval's policies."""
+    import jax
+
+    from agpo_jax.methods import build
+
+    trainer = build(config)
+    hparams = config.hparams()
+    keys = jax.random.split(jax.random.PRNGKey(config.seed), seeds)
+    t0 = time.time()
+    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
+    state = init(keys, hparams)
+    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None))).lower(state, hparams).compile()
+    jax.block_until_ready(state)
+    compile_s = time.time() - t0
+    log(f"compiled in {compile_s:.1f} s; {config.num_evals} evals of {config.steps_per_eval:,} "
+        f"steps per seed, {seeds} seeds x {config.num_envs} envs")
+    snapshots, rows, train_s, last_chunk_s = [], [], 0.0, 0.0
+    for index in range(config.num_evals):
+        if time_budget and time.time() - t_start + 1.5 * last_chunk_s > time_budget:
+            log(f"stopping training after {index} evals: the time budget of {time_budget} s is near")
+            break
+        t = time.time()
+        state, metrics = chunk(state, hparams)
+        returns = np.asarray(jax.device_get(metrics["eval/task_return"]))
+        last_chunk_s = time.time() - t
+        train_s += last_chunk_s
+        steps = int(np.asarray(metrics["env_steps"])[0])
+        snapshots.append(jax.device_get((state.params["policy"], state.obs_stats)))
+        rows.append([steps, round(train_s, 2)] + [round(float(r), 3) for r in returns])
+        log(f"step {steps:>11,}  {seeds * steps / max(train_s, 1e-9):>10,.0f} steps/s  "
+            f"eval {' '.join(f'{r:9.1f}' for r in returns)}  mean {returns.mean():9.1f}")
+    return trainer, snapshots, rows, compile_s, train_s
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--task", default="halfcheetah", choices=TASKS + ("maze",))
+    parser.add_argument("--out", required=True, help="folder for the pool, sources and logs")
+    parser.add_argument("--steps", type=int, default=None, help="PPO env steps per seed (preset)")
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--num-evals", type=int, default=20, help="snapshots per seed")
+    parser.add_argument("--counts", default=None, help="episodes per source in the pool (20,10,10,10)")
+    parser.add_argument("--check-episodes", type=int, default=20, help="episodes per reload check")
+    parser.add_argument("--time-budget", type=float, default=None,
+                        help="seconds; training stops early to leave time for the rollouts")
+    parser.add_argument("--tiny", action="store_true", help="CPU smoke: a few maze updates")
+    parser.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
+                        help="config overrides, e.g. total_steps=... (recorded in the json)")
+    args = parser.parse_args(argv)
+    t_start = time.time()
+
+    import jax
+
+    from agpo_jax import demos as demo_lib
+    from agpo_jax import envs
+    from agpo_jax.config import TrainConfig
+    from agpo_jax.demos import collect, policies
+    from agpo_jax.presets import preset
+    from agpo_jax.trainer.ppo import make_policy_fn
+
+    task = "maze" if args.tiny else args.task
+    counts = [int(c) for c in args.counts.split(",")] if args.counts else list(demo_lib.POOL_COUNTS)
+    values = dict(preset(task), env=task, method="ppo", num_evals=args.num_evals)
+    if args.steps:
+        values["total_steps"] = args.steps
+    if args.tiny:
+        values.update(num_envs=16, batch_size=16, num_minibatches=2, unroll_length=10,
+                      update_epochs=2, num_eval_envs=4, total_steps=16 * 10 * args.num_evals * 4)
+        counts = [3, 2, 2, 2] if not args.counts else counts
+    for item in args.set:
+        field, _, text = item.partition("=")
+        values[field] = type(getattr(TrainConfig(), field))(text) if text else text
+    config = TrainConfig(**values)  # checked here, before any compile
+    os.makedirs(args.out, exist_ok=True)
+    log_file = open(os.path.join(args.out, f"{task}_make_demos.log"), "a")
+
+    def log(text):
+        print(text, flush=True)
+        log_file.write(text + "\n")
+        log_file.flush()
+
+    device = str(jax.devices()[0].device_kind)
+    log(f"make_demos {task} on {device}, {datetime.date.today().isoformat()}, commit {_commit()}")
+    trainer, snapshots, rows, compile_s, train_s = train_snapshots(
+        config, args.seeds, log, args.time_budget, t_start)
+    with open(os.path.join(args.out, f"{task}_train.csv"), "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["env_steps", "train_s"] + [f"return_seed{s}" for s in range(args.seeds)])
+        writer.writerows(rows)
+    eval_returns = np.array([r[2:] for r in rows])
+    chosen = choose_sources(eval_returns)
+
+    # Roll every source out with one compiled program: params are an argument.
+    env = envs.make(task)
+    episode_length = config.episode_length or env.episode_length
+    make_policy = make_policy_fn(trainer.policy_apply, config.normalize_observations)
+    episodes = max(max(counts), args.check_episodes)
+    collector = collect.make_collector(
+        env, lambda p, obs: make_policy(p[0], p[1])(obs), episodes, episode_length)
+    pick = lambda tree, s: jax.tree.map(lambda x: x[s], tree)
+    key = jax.random.PRNGKey(1000 + config.seed)
+    sources = []
+    for k, (e, s) in enumerate(chosen):
+        params, stats = pick(snapshots[e], s)
+        key, sub = jax.random.split(key)
+        t = time.time()
+        traj = collect.split_episodes(*collector((params, stats), sub))
+        sources.append(dict(params=params, stats=stats, traj=traj, eval_index=e, seed=s,
+                            env_steps=rows[e][0], eval_return=float(eval_returns[e, s]),
+                            rollout_s=time.time() - t))
+    # Source 1 is the best by the pool's own episodes.
+    sources.sort(key=lambda src: -src["traj"].returns[:counts[0]].mean())
+    obs, actions, source_ids, returns, header_sources = [], [], [], [], []
+    for k, (src, n) in enumerate(zip(sources, counts)):
+        r = src["traj"].returns[:n]
+        obs += src["traj"].obs[:n]
+        actions += src["traj"].actions[:n]
+        source_ids += [k] * n
+        returns += r.tolist()
+        header_sources.append(dict(
+            name=f"Source {k + 1}: PPO seed {src['seed']} at {src['env_steps']:,} env steps",
+            mean_return=float(r.mean()), std_return=float(r.std()), episodes=int(n),
+            seed=int(src["seed"]), env_steps=int(src["env_steps"]),
+            eval_return=src["eval_return"]))
+        log(f"Source {k + 1}: seed {src['seed']} at {src['env_steps']:>11,} steps  "
+            f"return {r.mean():9.2f} +- {r.std():7.2f} over {n} episodes "
+            f"(eval {src['eval_return']:.1f})")
+    made_by = f"python experiments/make_demos.py {' '.join(sys.argv[1:] if argv is None else argv)}"
+    header = dict(env=task, sources=header_sources, made_by=made_by, device=device,
+                  date=datetime.date.today().isoformat(), commit=_commit(),
+                  ppo_steps_per_seed=int(rows[-1][0]), ppo_seeds=args.seeds)
+    pool = demo_lib.from_trajectories(obs, actions, source_ids, returns, header)
+    pool_file = os.path.join(args.out, f"{task}_pool.npz")
+    demo_lib.save(pool_file, pool)
+    policy_header = dict(env=task, obs_size=env.observation_size, action_size=env.action_size,
+                         policy_hidden=list(config.policy_hidden),
+                         normalize_observations=config.normalize_observations,
+                         sources=header_sources)
+    sources_file = os.path.join(args.out, f"{task}_sources.npz")
+    policies.save_policies(sources_file, policy_header, [s["params"] for s in sources],
+                           [s["stats"] for s in sources])
+
+    # The reload check: each source from the file, fresh episodes, the same program.
+    checks = []
+    for k in range(len(sources)):
+        loaded = policies.load_policy(sources_file, k)
+        key, sub = jax.random.split(key)
+        traj = collect.split_episodes(*collector((loaded.params, loaded.obs_stats), sub))
+        r = traj.returns[:args.check_episodes]
+        recorded = header_sources[k]
+        noise = np.hypot(recorded["std_return"] / np.sqrt(recorded["episodes"]),
+                         r.std() / np.sqrt(len(r)))
+        checks.append(dict(source=k + 1, recorded=recorded["mean_return"],
+                           reloaded=float(r.mean()), reloaded_std=float(r.std()),
+                           episodes=len(r), within_3se=bool(abs(r.mean() - recorded["mean_return"])
+                                                           <= 3 * noise + 1e-6)))
+        log(f"reload Source {k + 1}: {r.mean():9.2f} +- {r.std():7.2f} over {len(r)} fresh "
+            f"episodes vs recorded {recorded['mean_return']:9.2f} "
+            f"({'within' if checks[-1]['within_3se'] else 'OUTSIDE'} 3 standard errors)")
+    summary = dict(task=task, device=device, date=header["date"], commit=header["commit"],
+                   command=made_by, config=config.to_dict() if hasattr(config, "to_dict") else
+                   {k: getattr(config, k) for k in config.__dataclass_fields__},
+                   seeds=args.seeds, compile_s=compile_s, train_s=train_s,
+                   env_steps_per_s=args.seeds * rows[-1][0] / max(train_s, 1e-9),
+                   final_eval_returns=list(eval_returns[-1]), sources=header_sources,
+                   chosen=[dict(eval_index=s["eval_index"], seed=s["seed"]) for s in sources],
+                   reload_check=checks, pool_mb=os.path.getsize(pool_file) / 2**20,
+                   sources_mb=os.path.getsize(sources_file) / 2**20,
+                   wall_s=time.time() - t_start)
+    with open(os.path.join(args.out, f"{task}_demos.json"), "w") as f:
+        json.dump(summary, f, indent=2, default=lambda x: x.tolist() if hasattr(x, "tolist") else str(x))
+    log(f"wrote {pool_file} ({summary['pool_mb']:.2f} MB) and {sources_file}; "
+        f"wall {summary['wall_s']:.0f} s")
+    return summary
+
+
+if __name__ == "__main__":
+    main()
