@@ -48,3 +48,64 @@ def test_bench_detectors_tiny_runs(tmp_path):
                           capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "| iforest | 500 |" in out.read_text()
+
+
+def test_make_demos_tiny_writes_a_pool_whose_sources_reload(tmp_path):
+    import make_demos
+    import numpy as np
+
+    from agpo_jax import demos as demo_lib
+    from agpo_jax.demos import policies
+
+    summary = make_demos.main(["--tiny", "--out", str(tmp_path), "--seeds", "2",
+                               "--num-evals", "4", "--check-episodes", "4"])
+    pool = demo_lib.load(str(tmp_path / "maze_pool.npz"), 2, 2)
+    np.testing.assert_array_equal(pool.source_counts(), [3, 2, 2, 2])
+    recorded = [s["mean_return"] for s in pool.header["sources"]]
+    np.testing.assert_allclose(pool.source_returns(), recorded, rtol=1e-5, atol=1e-6)
+    assert recorded == sorted(recorded, reverse=True)  # Source 1 is the best
+    assert len(summary["reload_check"]) == 4
+    # A reloaded source acts exactly as it did when its demos were recorded.
+    for k in range(4):
+        policy = policies.load_policy(str(tmp_path / "maze_sources.npz"), k)
+        rows = pool.source == k
+        np.testing.assert_allclose(np.asarray(policy.act(pool.obs[rows])), pool.action[rows],
+                                   atol=1e-5)
+
+
+def test_choose_sources_spreads_the_four_qualities():
+    import make_demos
+    import numpy as np
+
+    returns = np.array([[0.0, 5.0], [10.0, 30.0], [50.0, 70.0], [90.0, 100.0]])
+    chosen = make_demos.choose_sources(returns)
+    picked = [returns[e, s] for e, s in chosen]
+    assert picked[0] == 100.0 and len(set(chosen)) == 4
+    assert picked == [100.0, 50.0, 30.0, 10.0]  # nearest to 45%, 30%, 15% of the range
+
+
+def test_fig3_maze_score_ranks_trajectories_by_quality(tmp_path):
+    import bonus_analysis
+    record = bonus_analysis.main(["fig3", "--per-source", "5", "--trees", "50",
+                                  "--out", str(tmp_path / "fig3")])
+    assert record["spearman_return_vs_mean_score"] > 0.5  # the paper's Fig. 3 claim
+    assert (tmp_path / "fig3.png").exists()
+
+
+def test_fig4_on_the_maze_reweighting_moves_the_bonus_towards_quality(tmp_path):
+    import bonus_analysis
+    record = bonus_analysis.main(["fig4", "--task", "maze", "--out", str(tmp_path / "fig4")])
+    # Low-quality pairs dominate the demos, so 1 - A_d favours them; A_q's re-weighting
+    # moves B towards quality (Section 5.2).
+    assert record["spearman_return_vs_mean_1_minus_Ad"] < 0
+    assert record["spearman_return_vs_mean_bonus"] > record["spearman_return_vs_mean_1_minus_Ad"]
+
+
+def test_spearman_matches_scipy():
+    import bonus_analysis
+    import numpy as np
+    from scipy.stats import spearmanr
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=30), rng.normal(size=30)
+    a[:5] = 1.0  # ties
+    assert abs(bonus_analysis.spearman(a, b) - spearmanr(a, b).statistic) < 1e-12
