@@ -9,6 +9,12 @@ skipped, so the grid fills over many sessions.
     python experiments/fig5.py --task halfcheetah --method agpo-iforest
     python experiments/fig5.py --list                       # what is done, what is left
     python experiments/fig5.py --plot                       # PNG per task, mean ± std over seeds
+
+The same harness runs the robustness study and the beta sweep, each in its own folder:
+
+    python experiments/fig5.py --task halfcheetah --method pofd --demo-mix demo3   # Table 3 -> table3/
+    python experiments/fig5.py --task halfcheetah --method agpo-iforest \
+        --beta-sweep 0.01,0.03,0.1,0.3,1 --seeds 2       # all betas x seeds in one program -> beta/
 """
 
 from __future__ import annotations
@@ -27,16 +33,31 @@ METHODS = ("ppo", "ppo_bc", "pofd", "rnd", "agpo-iforest", "agpo-ocsvm")
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "fig5")
 
 
-def cell_path(task: str, method: str, results: str = RESULTS) -> str:
+def cell_path(task: str, method: str, results: str = RESULTS, demo_mix: str = "",
+              beta_sweep: str = "") -> str:
+    """fig5/<task>__<method>.json; table3/...__<demo mix>.json; beta/<task>__<method>.json."""
+    if demo_mix:
+        return os.path.join(os.path.dirname(results), "table3",
+                            f"{task}__{method}__{demo_mix.replace(',', '-')}.json")
+    if beta_sweep:
+        return os.path.join(os.path.dirname(results), "beta", f"{task}__{method}.json")
     return os.path.join(results, f"{task}__{method}.json")
+
+
+def _commit():
+    found = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                           text=True).stdout.strip()
+    return found or os.environ.get("AGPO_COMMIT", "unknown")
 
 
 def paper_steps(task: str) -> int:
     return 10_000_000 if task == "reacher" else 20_000_000
 
 
-def run_cell(task, method, seeds, steps, overrides, results):
+def run_cell(task, method, seeds, steps, overrides, results, betas=None):
+    """One vmapped program: `seeds` seeds, or with `betas`, every beta x `seeds` seeds."""
     import jax
+    import jax.numpy as jnp
     import numpy as np
 
     from agpo_jax.config import TrainConfig
@@ -50,11 +71,19 @@ def run_cell(task, method, seeds, steps, overrides, results):
     config = TrainConfig(**values)
     trainer = build(config)
     keys = jax.random.split(jax.random.PRNGKey(config.seed), seeds)
+    hparams = config.hparams()
+    if betas:  # programs ordered beta-major: [beta0 seed0, beta0 seed1, ..., beta1 seed0, ...]
+        keys = jnp.tile(keys, (len(betas), 1))
+        hparams = jax.tree.map(lambda x: jnp.full(keys.shape[0], x), hparams)
+        hparams = hparams.replace(bonus_scale=jnp.repeat(jnp.asarray(betas, jnp.float32), seeds))
+        in_axes = (0, 0)
+    else:
+        in_axes = (0, None)
     t0 = time.time()
-    train = jax.jit(jax.vmap(trainer.train, in_axes=(0, None))).lower(keys, config.hparams()).compile()
+    train = jax.jit(jax.vmap(trainer.train, in_axes=in_axes)).lower(keys, hparams).compile()
     compile_s = time.time() - t0
     t0 = time.time()
-    _, metrics = train(keys, config.hparams())
+    _, metrics = train(keys, hparams)
     metrics = jax.device_get(metrics)
     train_s = time.time() - t0
     record = {
@@ -70,12 +99,16 @@ def run_cell(task, method, seeds, steps, overrides, results):
         "device": str(jax.devices()[0].device_kind),
         "date": datetime.date.today().isoformat(),
         "command": "python experiments/fig5.py " + " ".join(sys.argv[1:]),
-        "commit": subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                                 text=True).stdout.strip() or "unknown",
+        "commit": _commit(),
         "config": config.to_dict(),
     }
-    os.makedirs(results, exist_ok=True)
-    path = cell_path(task, method, results)
+    if betas:
+        record["beta"] = np.repeat(np.asarray(betas), seeds).tolist()  # per program
+        finals = np.asarray(metrics["eval/task_return"])[:, -1].reshape(len(betas), seeds)
+        record["final_by_beta"] = {str(b): dict(mean=float(f.mean()), std=float(f.std()))
+                                   for b, f in zip(betas, finals)}
+    path = cell_path(task, method, results, config.demo_mix, ",".join(map(str, betas or [])))
+    os.makedirs(os.path.dirname(path), exist_ok=True)
     with open(path + ".tmp", "w") as f:
         json.dump(record, f, indent=1)
     os.replace(path + ".tmp", path)
@@ -123,6 +156,8 @@ def main(argv=None):
     parser.add_argument("--steps", type=int, default=None, help="default: the paper's budget")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="config override (for smoke runs), e.g. --set num_envs=16")
+    parser.add_argument("--demo-mix", default="", help="a demo composition, e.g. demo3 (Table 3)")
+    parser.add_argument("--beta-sweep", default="", help="comma-separated betas, one program")
     parser.add_argument("--results", default=RESULTS)
     parser.add_argument("--list", action="store_true")
     parser.add_argument("--plot", action="store_true")
@@ -138,7 +173,7 @@ def main(argv=None):
         return None
     if not (args.task and args.method):
         parser.error("give --task and --method (or --list / --plot)")
-    path = cell_path(args.task, args.method, args.results)
+    path = cell_path(args.task, args.method, args.results, args.demo_mix, args.beta_sweep)
     if os.path.exists(path):
         print(f"{path} is already recorded; skipping")
         return None
@@ -151,8 +186,11 @@ def main(argv=None):
             parser.error(f"--set {item}: unknown config field {key!r}")
         overrides[key] = tuple(int(v) for v in value.split(",")) if fields[key] is tuple \
             else fields[key](value)
+    if args.demo_mix:
+        overrides["demo_mix"] = args.demo_mix
+    betas = [float(b) for b in args.beta_sweep.split(",")] if args.beta_sweep else None
     steps = args.steps or paper_steps(args.task)
-    record = run_cell(args.task, args.method, args.seeds, steps, overrides, args.results)
+    record = run_cell(args.task, args.method, args.seeds, steps, overrides, args.results, betas)
     print(f"{args.task} {args.method}: final {record['final_mean']:.1f} ± {record['final_std']:.1f} "
           f"({args.seeds} seeds, {record['env_steps_per_seed']:,} steps, "
           f"{record['gpu_minutes']:.2f} device-minutes on {record['device']})")

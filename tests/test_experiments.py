@@ -109,3 +109,17 @@ def test_spearman_matches_scipy():
     a, b = rng.normal(size=30), rng.normal(size=30)
     a[:5] = 1.0  # ties
     assert abs(bonus_analysis.spearman(a, b) - spearmanr(a, b).statistic) < 1e-12
+
+
+def test_fig5_beta_sweep_and_demo_mix_cells(tmp_path):
+    import fig5
+    results = tmp_path / "fig5"
+    base = ["--task", "maze", "--method", "agpo-iforest", "--seeds", "2", "--steps", "320",
+            "--results", str(results)] + TINY
+    record = fig5.main(base + ["--beta-sweep", "0,0.5"])
+    assert record["beta"] == [0.0, 0.0, 0.5, 0.5] and len(record["task_return"][0]) == 4  # [evals][programs]
+    assert set(record["final_by_beta"]) == {"0.0", "0.5"}
+    assert (tmp_path / "beta" / "maze__agpo-iforest.json").exists()
+    record = fig5.main(base + ["--demo-mix", "demo3"])
+    assert record["config"]["demo_mix"] == "demo3"
+    assert (tmp_path / "table3" / "maze__agpo-iforest__demo3.json").exists()
