@@ -49,6 +49,10 @@ class TrainConfig:
     seed: int = 0
     total_steps: int = 2_000_000
     episode_length: int = 0  # 0: the task's own
+    # MJX solver of the Brax tasks (opt.iterations, opt.ls_iterations); 0: the model's own.
+    # A change alters the physics: see experiments/results/bench_train.md before using one.
+    solver_iterations: int = 0
+    ls_iterations: int = 0
     # PPO batch, in Brax's terms: each update collects
     # batch_size * num_minibatches / num_envs unrolls of unroll_length steps from num_envs envs.
     num_envs: int = 64
@@ -147,6 +151,12 @@ class TrainConfig:
             fail("ocsvm_nu", f"must lie in (0, 1], got {self.ocsvm_nu}", "E.g. 0.5.")
         if self.entropy_cost < 0 or self.value_cost < 0 or self.bonus_scale < 0:
             fail("entropy_cost/value_cost/bonus_scale", "must be >= 0", "Use a non-negative value.")
+        for name in ("solver_iterations", "ls_iterations"):
+            if getattr(self, name) < 0:
+                fail(name, f"must be >= 0, got {getattr(self, name)}", "0 keeps the model's own.")
+            if getattr(self, name) and self.env not in envs.BRAX_TASKS:
+                fail(name, f"applies to the Brax MJX tasks only, not {self.env!r}",
+                     f"Use it with one of: {', '.join(envs.BRAX_TASKS)}.")
         if self.demo_mix:
             from agpo_jax.demos import DemoError, parse_mix
             try:
@@ -186,6 +196,15 @@ class TrainConfig:
 
     def replace(self, **changes) -> "TrainConfig":
         return dataclasses.replace(self, **changes)
+
+    def env_overrides(self) -> Dict[str, Any]:
+        """Keyword arguments for `envs.make(self.env, ...)`."""
+        out = {}
+        if self.solver_iterations:
+            out["solver_iterations"] = self.solver_iterations
+        if self.ls_iterations:
+            out["ls_iterations"] = self.ls_iterations
+        return out
 
     def to_dict(self) -> Dict[str, Any]:
         return dataclasses.asdict(self)

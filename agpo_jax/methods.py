@@ -20,7 +20,7 @@ from agpo_jax.trainer.networks import make_policy_network
 def build(config: TrainConfig, env: Optional[envs.Env] = None,
           demos: Optional[Demos] = None) -> Trainer:
     """The trainer for `config.method`. Demos are loaded (and checked) only if the method uses them."""
-    env = env or envs.make(config.env)
+    env = env or envs.make(config.env, **config.env_overrides())
     if config.uses_demos and demos is None:
         demos = resolve_demos(config, env.observation_size, env.action_size)
     policy_init = None

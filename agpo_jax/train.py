@@ -236,7 +236,7 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     from agpo_jax.demos import resolve_demos
     from agpo_jax.methods import build
 
-    env = envs.make(config.env)
+    env = envs.make(config.env, **config.env_overrides())
     demos = resolve_demos(config, env.observation_size, env.action_size) if config.uses_demos else None
     os.makedirs(out, exist_ok=True)
     with open(saved_config + ".tmp", "w") as f:

@@ -35,6 +35,9 @@ def _peak_memory_mb():
     return round(stats.get("peak_bytes_in_use", 0) / 2**20, 1)
 
 
+SETTINGS = {}  # --set FIELD=VALUE, applied to every row of ours (and the raw row)
+
+
 def _config(env, steps, tiny, **changes):
     from agpo_jax.config import TrainConfig
     from agpo_jax.presets import preset
@@ -44,6 +47,7 @@ def _config(env, steps, tiny, **changes):
         values.update(num_envs=16, batch_size=16, num_minibatches=2, unroll_length=5,
                       update_epochs=1, num_eval_envs=2, n_trees=5, buffer_size=256,
                       buffer_insert=32, ocsvm_samples=32, episode_length=20)
+    values.update(SETTINGS)
     return TrainConfig(**values)
 
 
@@ -52,7 +56,7 @@ def row_raw(env_name, steps, tiny):
     from agpo_jax import envs
 
     config = _config(env_name, steps, tiny)
-    env = envs.wrap(envs.make(env_name), config.episode_length or None)
+    env = envs.wrap(envs.make(env_name, **config.env_overrides()), config.episode_length or None)
     n, length = config.num_envs, 100
     state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), n))
 
@@ -152,7 +156,8 @@ def markdown(results, args, device):
     found = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                            text=True).stdout.strip()
     commit = found or os.environ.get("AGPO_COMMIT", "unknown")
-    lines = [f"# bench_train: {args.env}, {args.steps:,} env steps per seed", "",
+    changes = f"; settings changed: {', '.join(args.set)}" if args.set else ""
+    lines = [f"# bench_train: {args.env}, {args.steps:,} env steps per seed{changes}", "",
              f"- device: {device}", f"- date: {datetime.date.today().isoformat()}",
              f"- commit: {commit}", f"- command: `python experiments/bench_train.py {' '.join(sys.argv[1:])}`",
              "", "| row | envs x seeds | env steps/s | compile s | peak mem MB | notes |",
@@ -174,12 +179,21 @@ def main():
     parser.add_argument("--rows", default=",".join(ROWS))
     parser.add_argument("--tiny", action="store_true", help="CPU smoke configuration (maze)")
     parser.add_argument("--out", default=None, help="markdown table path")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="a config change for every row but brax_ppo, e.g. num_envs=8192")
     parser.add_argument("--log-dir", default=None, help="keep each row's stderr here")
     parser.add_argument("--row-timeout", type=float, default=None, help="seconds per row")
     parser.add_argument("--row", default=None, help=argparse.SUPPRESS)  # child process
     args = parser.parse_args()
     if args.tiny and args.env == "halfcheetah":
         args.env, args.steps = "maze", 640
+    from agpo_jax.config import TrainConfig
+    for item in args.set:
+        field, _, text = item.partition("=")
+        if field not in TrainConfig.__dataclass_fields__:
+            parser.error(f"--set {item}: unknown config field {field!r}")
+        kind = type(getattr(TrainConfig(), field))
+        SETTINGS[field] = tuple(int(v) for v in text.split(",")) if kind is tuple else kind(text)
     if args.row:
         print("RESULT " + json.dumps(run_row(args.row, args.env, args.steps, args.tiny)))
         return
@@ -189,6 +203,7 @@ def main():
     for name in args.rows.split(","):
         cmd = [sys.executable, __file__, "--row", name, "--env", args.env, "--steps", str(args.steps)]
         cmd += ["--tiny"] if args.tiny else []
+        cmd += [f"--set={item}" for item in args.set]
         try:
             proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.row_timeout)
             stdout, stderr, failed = proc.stdout, proc.stderr, proc.returncode != 0

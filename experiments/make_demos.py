@@ -158,7 +158,7 @@ def main(argv=None):
     chosen = choose_sources(eval_returns)
 
     # Roll every source out with one compiled program: params are an argument.
-    env = envs.make(task)
+    env = envs.make(task, **config.env_overrides())
     episode_length = config.episode_length or env.episode_length
     make_policy = make_policy_fn(trainer.policy_apply, config.normalize_observations)
     episodes = max(max(counts), args.check_episodes)

@@ -112,3 +112,16 @@ def test_log_prob_matches_change_of_variables():
 def test_bad_config_is_named(overrides, message):
     with pytest.raises(ValueError, match=message):
         small_config(**overrides)
+
+
+def test_solver_settings_are_checked_and_reach_the_brax_model():
+    from agpo_jax import envs
+    from agpo_jax.config import TrainConfig
+    with pytest.raises(ValueError, match="solver_iterations.*Brax MJX tasks only"):
+        TrainConfig(env="maze", solver_iterations=1)
+    with pytest.raises(ValueError, match="ls_iterations.*must be >= 0"):
+        TrainConfig(env="halfcheetah", ls_iterations=-1)
+    config = TrainConfig(env="halfcheetah", solver_iterations=1, ls_iterations=4)
+    env = envs.make(config.env, **config.env_overrides())
+    assert (env.brax_env.sys.opt.iterations, env.brax_env.sys.opt.ls_iterations) == (1, 4)
+    assert envs.make("halfcheetah").brax_env.sys.opt.iterations == 4  # the model's own
