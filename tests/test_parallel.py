@@ -102,3 +102,16 @@ def test_layout_errors_name_the_fix():
     assert "set --num-envs to a multiple of 4" in result["env"]
     assert "use a multiple of 4 seeds" in result["seeds"]
     assert "this host has 4 device(s)" in result["count"]
+
+
+@pytest.mark.slow
+def test_bench_multigpu_runs_on_forced_host_devices():
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
+    proc = subprocess.run([sys.executable, os.path.join(root, "experiments", "bench_multigpu.py"),
+                           "--tiny", "--devices", "1,2", "--layouts", "seeds"],
+                          capture_output=True, text=True, timeout=600, env=env, cwd=root)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    rows = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
+    assert [(r["devices"], r["seeds"]) for r in rows] == [(1, 1), (2, 2)]
+    assert rows[0]["efficiency"] == 1.0 and rows[1]["efficiency"] > 0
