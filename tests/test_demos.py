@@ -89,3 +89,36 @@ def test_bad_demo_files_are_named(tmp_path, pool):
     (tmp_path / "junk.npz").write_text("not a zip")
     with pytest.raises(DemoError, match="not a readable .npz"):
         demo_lib.load(str(tmp_path / "junk.npz"))
+
+
+def test_table3_presets_raise_source1_share_and_mean_return(pool):
+    means, shares = [], []
+    for name in ("demo1", "demo2", "demo3", "demo4", "demo5"):
+        counts = demo_lib.parse_mix(name)
+        assert sum(counts) == 20  # the same number of trajectories in every set
+        chosen = demo_lib.mix(pool, counts)
+        np.testing.assert_array_equal(np.bincount(chosen.trajectory_sources(), minlength=4), counts)
+        means.append(chosen.mean_return())
+        shares.append(counts[0] / 20)
+    assert shares[0] == 0.25 and shares[-1] == 1.0
+    assert np.all(np.diff(means) > 0), means  # rising average return, as in Table 3
+    with pytest.raises(DemoError, match="neither trajectory counts"):
+        demo_lib.parse_mix("demo9")
+
+
+def test_shipped_source_policies_reproduce_their_pools_actions():
+    """Each MuJoCo / DM Control pool ships with its source policies (demos/policies.py), and
+    a reloaded source gives, on the pool's own observations, the actions it recorded."""
+    from agpo_jax.demos import policies
+    for path in glob.glob(os.path.join(demo_lib.DATA_DIR, "*_pool.npz")):
+        task = os.path.basename(path)[: -len("_pool.npz")]
+        if task == "maze":  # scripted demonstrators, no policy file
+            continue
+        data = demo_lib.load(path)
+        sources = demo_lib.sources_path(task)
+        assert os.path.exists(sources), f"{path} ships without {sources}"
+        for k in range(data.num_sources):
+            policy = policies.load_policy(sources, k)
+            rows = np.flatnonzero(data.source == k)[:2000]
+            np.testing.assert_allclose(np.asarray(policy.act(data.obs[rows])), data.action[rows],
+                                       atol=1e-4)
