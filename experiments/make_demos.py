@@ -16,6 +16,11 @@ For one dense task it:
   5. reloads each source from the written file, rolls out fresh episodes and compares
      their mean return with the recorded one (the reload check).
 
+Training writes `<task>_progress.npz` after every eval. With `--time-budget` and
+`--train-only`, a call that runs out of time stops there, and the next call with the
+same `--out` (the progress file carried back) goes on from it, so a long run can span
+several device calls.
+
     python experiments/make_demos.py --task halfcheetah --out /tmp/demos   # on the device
     python experiments/make_demos.py --tiny --out /tmp/demos               # CPU smoke (maze)
 
@@ -64,8 +69,44 @@ def choose_sources(eval_returns: np.ndarray, fractions=FRACTIONS):
     return [(e, s) for _, e, s in chosen]
 
 
-def train_snapshots(config, seeds, log, time_budget, t_start):
-    """PPO with `seeds` vmapped seeds; yields host copies of each eval's policies."""
+_CARRIED = ("params", "opt_state", "obs_stats", "key", "update_step", "env_steps")
+
+
+def _save_progress(path, state, snapshots, rows, compile_s, train_s):
+    """Everything but the env states (too big to carry between device calls), atomically."""
+    import jax
+    arrays = {f"state{i}": np.asarray(x) for i, x in
+              enumerate(jax.tree.leaves([getattr(state, f) for f in _CARRIED]))}
+    for e, snap in enumerate(snapshots):
+        for i, x in enumerate(jax.tree.leaves(snap)):
+            arrays[f"snap{e}_{i}"] = np.asarray(x)
+    arrays["meta"] = np.array(json.dumps(dict(rows=rows, compile_s=compile_s, train_s=train_s,
+                                              evals=len(snapshots))))
+    np.savez(path + ".tmp.npz", **arrays)
+    os.replace(path + ".tmp.npz", path)
+
+
+def _load_progress(path, state, snapshot_template):
+    import jax
+    with np.load(path, allow_pickle=False) as data:
+        meta = json.loads(str(data["meta"]))
+        carried = [getattr(state, f) for f in _CARRIED]
+        leaves, treedef = jax.tree.flatten(carried)
+        restored = jax.tree.unflatten(treedef, [jax.numpy.asarray(data[f"state{i}"])
+                                                for i in range(len(leaves))])
+        snap_leaves, snap_def = jax.tree.flatten(snapshot_template)
+        snapshots = [jax.tree.unflatten(snap_def, [data[f"snap{e}_{i}"] for i in range(len(snap_leaves))])
+                     for e in range(meta["evals"])]
+    state = state.replace(**dict(zip(_CARRIED, restored)))
+    return state, snapshots, meta
+
+
+def train_snapshots(config, seeds, log, time_budget, t_start, progress_path):
+    """PPO with `seeds` vmapped seeds; keeps host copies of each eval's policies.
+
+    After every eval it writes `progress_path` (all but the env states). A later call
+    resumes from it with freshly reset envs: for PPO that is one more episode boundary,
+    so a run split over device calls is a valid run, though not bit-equal to an unsplit one."""
     import jax
 
     from agpo_jax.methods import build
@@ -79,11 +120,18 @@ def train_snapshots(config, seeds, log, time_budget, t_start):
     chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None))).lower(state, hparams).compile()
     jax.block_until_ready(state)
     compile_s = time.time() - t0
-    log(f"compiled in {compile_s:.1f} s; {config.num_evals} evals of {config.steps_per_eval:,} "
-        f"steps per seed, {seeds} seeds x {config.num_envs} envs")
-    snapshots, rows, train_s, last_chunk_s = [], [], 0.0, 0.0
-    for index in range(config.num_evals):
-        if time_budget and time.time() - t_start + 1.5 * last_chunk_s > time_budget:
+    snapshots, rows, train_s, last_chunk_s, resumed = [], [], 0.0, 0.0, False
+    if os.path.exists(progress_path):
+        state, snapshots, meta = _load_progress(progress_path, state,
+                                                (state.params["policy"], state.obs_stats))
+        rows, train_s, resumed = meta["rows"], meta["train_s"], True
+        compile_s = meta["compile_s"]  # the first call's; this call's is logged
+        log(f"resumed from {progress_path} at eval {len(rows)} ({rows[-1][0]:,} steps per seed); "
+            f"envs reset")
+    log(f"compiled in {time.time() - t0:.1f} s; {config.num_evals} evals of "
+        f"{config.steps_per_eval:,} steps per seed, {seeds} seeds x {config.num_envs} envs")
+    for index in range(len(rows), config.num_evals):
+        if time_budget and last_chunk_s and time.time() - t_start + 1.5 * last_chunk_s > time_budget:
             log(f"stopping training after {index} evals: the time budget of {time_budget} s is near")
             break
         t = time.time()
@@ -94,9 +142,11 @@ def train_snapshots(config, seeds, log, time_budget, t_start):
         steps = int(np.asarray(metrics["env_steps"])[0])
         snapshots.append(jax.device_get((state.params["policy"], state.obs_stats)))
         rows.append([steps, round(train_s, 2)] + [round(float(r), 3) for r in returns])
+        _save_progress(progress_path, state, snapshots, rows, compile_s, train_s)
         log(f"step {steps:>11,}  {seeds * steps / max(train_s, 1e-9):>10,.0f} steps/s  "
             f"eval {' '.join(f'{r:9.1f}' for r in returns)}  mean {returns.mean():9.1f}")
-    return trainer, snapshots, rows, compile_s, train_s
+    done = len(rows) == config.num_evals
+    return trainer, snapshots, rows, compile_s, train_s, dict(resumed=resumed, complete=done)
 
 
 def main(argv=None):
@@ -111,6 +161,8 @@ def main(argv=None):
     parser.add_argument("--time-budget", type=float, default=None,
                         help="seconds; training stops early to leave time for the rollouts")
     parser.add_argument("--tiny", action="store_true", help="CPU smoke: a few maze updates")
+    parser.add_argument("--train-only", action="store_true",
+                        help="if training stops early (time budget), exit without making the pool")
     parser.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
                         help="config overrides, e.g. total_steps=... (recorded in the json)")
     args = parser.parse_args(argv)
@@ -148,8 +200,13 @@ def main(argv=None):
 
     device = str(jax.devices()[0].device_kind)
     log(f"make_demos {task} on {device}, {datetime.date.today().isoformat()}, commit {_commit()}")
-    trainer, snapshots, rows, compile_s, train_s = train_snapshots(
-        config, args.seeds, log, args.time_budget, t_start)
+    trainer, snapshots, rows, compile_s, train_s, progress = train_snapshots(
+        config, args.seeds, log, args.time_budget, t_start,
+        os.path.join(args.out, f"{task}_progress.npz"))
+    if not progress["complete"] and args.train_only:
+        log(f"training stopped at eval {len(rows)} of {config.num_evals}; run again with the same "
+            f"--out (carrying {task}_progress.npz) to go on")
+        return None
     with open(os.path.join(args.out, f"{task}_train.csv"), "w", newline="") as f:
         writer = csv.writer(f)
         writer.writerow(["env_steps", "train_s"] + [f"return_seed{s}" for s in range(args.seeds)])
@@ -228,6 +285,7 @@ def main(argv=None):
                    command=made_by, config=config.to_dict() if hasattr(config, "to_dict") else
                    {k: getattr(config, k) for k in config.__dataclass_fields__},
                    seeds=args.seeds, compile_s=compile_s, train_s=train_s,
+                   resumed=progress["resumed"], training_complete=progress["complete"],
                    env_steps_per_s=args.seeds * rows[-1][0] / max(train_s, 1e-9),
                    final_eval_returns=list(eval_returns[-1]), sources=header_sources,
                    chosen=[dict(eval_index=s["eval_index"], seed=s["seed"]) for s in sources],

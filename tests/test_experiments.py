@@ -123,3 +123,17 @@ def test_fig5_beta_sweep_and_demo_mix_cells(tmp_path):
     record = fig5.main(base + ["--demo-mix", "demo3"])
     assert record["config"]["demo_mix"] == "demo3"
     assert (tmp_path / "table3" / "maze__agpo-iforest__demo3.json").exists()
+
+
+def test_make_demos_resumes_training_across_calls(tmp_path):
+    import make_demos
+    argv = ["--tiny", "--out", str(tmp_path), "--seeds", "2", "--num-evals", "4",
+            "--check-episodes", "2", "--train-only"]
+    # A budget that ends training after the first eval: the call stops, keeping its progress.
+    assert make_demos.main(argv + ["--time-budget", "1e-3"]) is None
+    assert (tmp_path / "maze_progress.npz").exists()
+    summary = make_demos.main(argv)
+    assert summary["resumed"] and summary["training_complete"]
+    with open(tmp_path / "maze_train.csv") as f:
+        steps = [int(line.split(",")[0]) for line in f.read().splitlines()[1:]]
+    assert len(steps) == 4 and steps == sorted(steps) and len(set(steps)) == 4
