@@ -15,18 +15,12 @@ import argparse
 import datetime
 import json
 import os
-import subprocess
 import sys
 import time
 
 import numpy as np
 
-
-def _commit():
-    """The commit under test: $AGPO_COMMIT where the tree travelled without .git (the device)."""
-    found = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                           text=True).stdout.strip()
-    return found or os.environ.get("AGPO_COMMIT", "unknown")
+from provenance import commit
 
 
 def timed(fn, repeats=3):
@@ -85,11 +79,11 @@ def main():
                          solver_steps=int(params.n_iter)))
         print(json.dumps(rows[-2]), json.dumps(rows[-1]), flush=True)
 
-    commit = _commit()
+    revision = commit()
     lines = [f"# bench_detectors: {args.features} features, {args.trees} trees, psi 256; "
              f"one-class SVM on {args.svm_samples} rows", "",
              f"- device: {device} (ours); scikit-learn on the same machine's {os.cpu_count()} CPUs, n_jobs=-1",
-             f"- date: {datetime.date.today().isoformat()}", f"- commit: {commit}",
+             f"- date: {datetime.date.today().isoformat()}", f"- commit: {revision}",
              f"- command: `python experiments/bench_detectors.py {' '.join(sys.argv[1:])}`",
              "- ours: best of 3 calls after a warm-up (compile) call; scikit-learn: one call", "",
              "| detector | rows | fit ours s | fit sklearn s | score ours s | score sklearn s | score speed-up |",

@@ -20,15 +20,10 @@ import argparse
 import datetime
 import json
 import os
-import subprocess
 import sys
 import time
 
-
-def _commit():
-    found = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                           text=True).stdout.strip()
-    return found or os.environ.get("AGPO_COMMIT", "unknown")
+from provenance import commit
 
 
 def measure(env_name, steps, tiny, n_devices, layout):
@@ -97,7 +92,7 @@ def main(argv=None):
     device = str(jax.devices()[0].device_kind)
     lines = [f"# bench_multigpu: {args.env}, agpo-iforest, {args.steps:,} env steps per seed", "",
              f"- devices: {available} x {device}", f"- date: {datetime.date.today().isoformat()}",
-             f"- commit: {_commit()}",
+             f"- commit: {commit()}",
              f"- command: `python experiments/bench_multigpu.py {' '.join(sys.argv[1:] if argv is None else argv)}`",
              "- weak scaling: each device keeps the 1-device work (env: N x the envs in one seed; "
              "seeds: N seeds)", "",

@@ -153,9 +153,8 @@ def run_row(name, env_name, steps, tiny):
 
 
 def markdown(results, args, device):
-    found = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                           text=True).stdout.strip()
-    commit = found or os.environ.get("AGPO_COMMIT", "unknown")
+    from provenance import commit as find_commit
+    commit = find_commit()
     changes = f"; settings changed: {', '.join(args.set)}" if args.set else ""
     lines = [f"# bench_train: {args.env}, {args.steps:,} env steps per seed{changes}", "",
              f"- device: {device}", f"- date: {datetime.date.today().isoformat()}",

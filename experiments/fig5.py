@@ -23,9 +23,10 @@ import argparse
 import datetime
 import json
 import os
-import subprocess
 import sys
 import time
+
+from provenance import commit
 
 TASKS = ("halfcheetah", "hopper", "reacher", "swimmer", "walker2d", "halfcheetah_sparse",
          "walker2d_sparse", "cartpole_swingup_sparse", "finger_spin")
@@ -42,12 +43,6 @@ def cell_path(task: str, method: str, results: str = RESULTS, demo_mix: str = ""
     if beta_sweep:
         return os.path.join(os.path.dirname(results), "beta", f"{task}__{method}.json")
     return os.path.join(results, f"{task}__{method}.json")
-
-
-def _commit():
-    found = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                           text=True).stdout.strip()
-    return found or os.environ.get("AGPO_COMMIT", "unknown")
 
 
 def paper_steps(task: str) -> int:
@@ -99,7 +94,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None):
         "device": str(jax.devices()[0].device_kind),
         "date": datetime.date.today().isoformat(),
         "command": "python experiments/fig5.py " + " ".join(sys.argv[1:]),
-        "commit": _commit(),
+        "commit": commit(),
         "config": config.to_dict(),
     }
     if betas:

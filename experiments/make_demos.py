@@ -35,21 +35,16 @@ import csv
 import datetime
 import json
 import os
-import subprocess
 import sys
 import time
 
 import numpy as np
 
+from provenance import commit
+
 TASKS = ("halfcheetah", "hopper", "reacher", "swimmer", "walker2d", "cartpole_swingup",
          "finger_spin")
 FRACTIONS = (0.45, 0.30, 0.15)  # where Sources 2-4 sit between the worst and the best snapshot
-
-
-def _commit():
-    found = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                           text=True).stdout.strip()
-    return found or os.environ.get("AGPO_COMMIT", "unknown")
 
 
 def choose_sources(eval_returns: np.ndarray, fractions=FRACTIONS):
@@ -199,7 +194,7 @@ def main(argv=None):
         log_file.flush()
 
     device = str(jax.devices()[0].device_kind)
-    log(f"make_demos {task} on {device}, {datetime.date.today().isoformat()}, commit {_commit()}")
+    log(f"make_demos {task} on {device}, {datetime.date.today().isoformat()}, commit {commit()}")
     trainer, snapshots, rows, compile_s, train_s, progress = train_snapshots(
         config, args.seeds, log, args.time_budget, t_start,
         os.path.join(args.out, f"{task}_progress.npz"))
@@ -251,7 +246,7 @@ def main(argv=None):
             f"(eval {src['eval_return']:.1f})")
     made_by = f"python experiments/make_demos.py {' '.join(sys.argv[1:] if argv is None else argv)}"
     header = dict(env=task, sources=header_sources, made_by=made_by, device=device,
-                  date=datetime.date.today().isoformat(), commit=_commit(),
+                  date=datetime.date.today().isoformat(), commit=commit(),
                   ppo_steps_per_seed=int(rows[-1][0]), ppo_seeds=args.seeds)
     pool = demo_lib.from_trajectories(obs, actions, source_ids, returns, header)
     pool_file = os.path.join(args.out, f"{task}_pool.npz")
