@@ -222,3 +222,41 @@ class TrainConfig:
         values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
         return cls(**values)
 
+
+
+def parse_field(name: str, text: str) -> Any:
+    """A TrainConfig field's value from text (CLI flags, `--set FIELD=VALUE`).
+
+    Booleans take true/false (1/0, yes/no, on/off), tuples comma-separated integers,
+    ints also 2e6. Raises ValueError naming the field."""
+    known = {f.name: f for f in dataclasses.fields(TrainConfig)}
+    if name not in known:
+        raise ValueError(f"unknown config field {name!r}")
+    default = known[name].default
+    if isinstance(default, bool):
+        if text.lower() in ("1", "true", "yes", "on"):
+            return True
+        if text.lower() in ("0", "false", "no", "off"):
+            return False
+        raise ValueError(f"{name}: expected true/false, got {text!r}")
+    if isinstance(default, tuple):
+        try:
+            return tuple(int(x) for x in text.split(",") if x)
+        except ValueError:
+            raise ValueError(f"{name}: expected comma-separated integers, got {text!r}") from None
+    try:
+        return type(default)(float(text)) if isinstance(default, int) and "e" in text.lower() \
+            else type(default)(text)
+    except ValueError:
+        raise ValueError(f"{name}: expected {type(default).__name__}, got {text!r}") from None
+
+
+def parse_assignments(items) -> Dict[str, Any]:
+    """["FIELD=VALUE", ...] -> {field: value}, each parsed by `parse_field`."""
+    out = {}
+    for item in items:
+        name, sep, text = item.partition("=")
+        if not sep:
+            raise ValueError(f"{item!r}: write it as FIELD=VALUE")
+        out[name] = parse_field(name, text)
+    return out

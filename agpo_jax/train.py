@@ -33,26 +33,12 @@ FIELD_HELP = {
 
 
 def _parse_value(field: dataclasses.Field, text: str):
-    default = field.default
-    if isinstance(default, bool):
-        if text.lower() in ("1", "true", "yes", "on"):
-            return True
-        if text.lower() in ("0", "false", "no", "off"):
-            return False
-        raise argparse.ArgumentTypeError(f"--{field.name.replace('_', '-')}: expected true/false, "
-                                         f"got {text!r}")
-    if isinstance(default, tuple):
-        try:
-            return tuple(int(x) for x in text.split(",") if x)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"--{field.name.replace('_', '-')}: expected comma-separated integers, got {text!r}")
+    from agpo_jax.config import parse_field
     try:
-        return type(default)(float(text)) if isinstance(default, int) and "e" in text.lower() \
-            else type(default)(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"--{field.name.replace('_', '-')}: expected {type(default).__name__}, got {text!r}")
+        return parse_field(field.name, text)
+    except ValueError as error:  # "name: expected ..." -> "--name: expected ..."
+        raise argparse.ArgumentTypeError(f"--{field.name.replace('_', '-')}"
+                                         f"{str(error)[len(field.name):]}") from None
 
 
 def build_parser() -> argparse.ArgumentParser:

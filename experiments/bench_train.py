@@ -26,6 +26,8 @@ import subprocess
 import sys
 import time
 
+from provenance import commit
+
 ROWS = ("raw", "brax_ppo", "ppo", "agpo_if", "agpo_svm", "agpo_if_5")
 
 
@@ -153,12 +155,11 @@ def run_row(name, env_name, steps, tiny):
 
 
 def markdown(results, args, device):
-    from provenance import commit as find_commit
-    commit = find_commit()
+    revision = commit()
     changes = f"; settings changed: {', '.join(args.set)}" if args.set else ""
     lines = [f"# bench_train: {args.env}, {args.steps:,} env steps per seed{changes}", "",
              f"- device: {device}", f"- date: {datetime.date.today().isoformat()}",
-             f"- commit: {commit}", f"- command: `python experiments/bench_train.py {' '.join(sys.argv[1:])}`",
+             f"- commit: {revision}", f"- command: `python experiments/bench_train.py {' '.join(sys.argv[1:])}`",
              "", "| row | envs x seeds | env steps/s | compile s | peak mem MB | notes |",
              "|---|---:|---:|---:|---:|---|"]
     for name, r in results.items():
@@ -186,13 +187,11 @@ def main():
     args = parser.parse_args()
     if args.tiny and args.env == "halfcheetah":
         args.env, args.steps = "maze", 640
-    from agpo_jax.config import TrainConfig
-    for item in args.set:
-        field, _, text = item.partition("=")
-        if field not in TrainConfig.__dataclass_fields__:
-            parser.error(f"--set {item}: unknown config field {field!r}")
-        kind = type(getattr(TrainConfig(), field))
-        SETTINGS[field] = tuple(int(v) for v in text.split(",")) if kind is tuple else kind(text)
+    from agpo_jax.config import parse_assignments
+    try:
+        SETTINGS.update(parse_assignments(args.set))
+    except ValueError as error:
+        parser.error(f"--set: {error}")
     if args.row:
         print("RESULT " + json.dumps(run_row(args.row, args.env, args.steps, args.tiny)))
         return

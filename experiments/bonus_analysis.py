@@ -20,11 +20,21 @@ fig4 (a task with shipped source policies, e.g. halfcheetah; the maze works too)
 from __future__ import annotations
 
 import argparse
+import datetime
 import json
 import os
+import sys
 import time
 
 import numpy as np
+
+from provenance import commit
+
+
+def provenance(argv):
+    args = sys.argv[1:] if argv is None else argv
+    return dict(date=datetime.date.today().isoformat(), commit=commit(),
+                command="python experiments/bonus_analysis.py " + " ".join(args))
 
 
 def rank(x: np.ndarray) -> np.ndarray:
@@ -46,57 +56,58 @@ def spearman(a, b) -> float:
     return float((ra * rb).sum() / denominator) if denominator > 0 else float("nan")
 
 
-def maze_trajectories(per_source: int, seed: int):
-    """Fresh episodes of the four scripted maze sources: (obs, actions, next_obs, returns, source)."""
+def maze_sampler(per_source: int):
+    """seed -> fresh episodes of the four scripted maze sources:
+    (obs, actions, next_obs, returns, source), per-episode lists then [n] arrays."""
     from agpo_jax.demos import maze as maze_demos
 
-    pool = maze_demos.make_pool(per_source=per_source, seed=seed)
-    obs, actions, next_obs = [], [], []
-    for t in range(pool.num_trajectories):
-        rows = pool.trajectory == t
-        o = pool.obs[rows]
-        obs.append(o)
-        actions.append(pool.action[rows])
-        next_obs.append(np.concatenate([o[1:], o[-1:]]))  # the last next-state: held
-    return obs, actions, next_obs, pool.returns.astype(np.float64), pool.trajectory_sources()
+    def sample(seed):
+        pool = maze_demos.make_pool(per_source=per_source, seed=seed)
+        obs, actions, next_obs = [], [], []
+        for t in range(pool.num_trajectories):
+            rows = pool.trajectory == t
+            o = pool.obs[rows]
+            obs.append(o)
+            actions.append(pool.action[rows])
+            next_obs.append(np.concatenate([o[1:], o[-1:]]))  # the last next-state: held
+        return obs, actions, next_obs, pool.returns.astype(np.float64), pool.trajectory_sources()
+
+    return sample
 
 
-def policy_trajectories(task: str, per_source: int, seed: int):
-    """Fresh deterministic episodes of the task's four shipped source policies."""
+def policy_sampler(task: str, per_source: int):
+    """seed -> fresh deterministic episodes of the task's four shipped source policies.
+
+    The env, the policies and the compiled rollout are made once, for every call."""
     import jax
 
     from agpo_jax import demos as demo_lib
     from agpo_jax import envs
     from agpo_jax.demos import collect, policies
-    from agpo_jax.trainer import networks
-    from agpo_jax.trainer.ppo import make_policy_fn
 
     env = envs.make(task)
     path = demo_lib.sources_path(task)
     header = policies.read_header(path)
     loaded = [policies.load_policy(path, k) for k in range(len(header["sources"]))]
-    # One compiled rollout for all four sources: their params travel as an argument.
-    net = networks.make_policy_network(header["obs_size"], header["action_size"],
-                                       tuple(header["policy_hidden"]))
-    make_policy = make_policy_fn(net.apply, header["normalize_observations"])
-    run = collect.make_collector(env, lambda p, o: make_policy(p[0], p[1])(o), per_source,
-                                 env.episode_length)
-    out = ([], [], [], [], [])
-    for k, policy in enumerate(loaded):
-        traj = collect.split_episodes(*run((policy.params, policy.obs_stats),
-                                           jax.random.PRNGKey(seed * 100 + k)))
-        out[0].extend(traj.obs)
-        out[1].extend(traj.actions)
-        out[2].extend(traj.next_obs)
-        out[3].extend(traj.returns.tolist())
-        out[4].extend([k] * per_source)
-    return out[0], out[1], out[2], np.asarray(out[3]), np.asarray(out[4])
+    run = collect.make_collector(env, policies.policy_act(header), per_source, env.episode_length)
+
+    def sample(seed):
+        out = ([], [], [], [], [])
+        for k, policy in enumerate(loaded):
+            traj = collect.split_episodes(*run((policy.params, policy.obs_stats),
+                                               jax.random.PRNGKey(seed * 100 + k)))
+            out[0].extend(traj.obs)
+            out[1].extend(traj.actions)
+            out[2].extend(traj.next_obs)
+            out[3].extend(traj.returns.tolist())
+            out[4].extend([k] * per_source)
+        return out[0], out[1], out[2], np.asarray(out[3]), np.asarray(out[4])
+
+    return sample
 
 
-def trajectories(task, per_source, seed):
-    if task == "maze":
-        return maze_trajectories(per_source, seed)
-    return policy_trajectories(task, per_source, seed)
+def trajectory_sampler(task, per_source):
+    return maze_sampler(per_source) if task == "maze" else policy_sampler(task, per_source)
 
 
 def fig3(args):
@@ -108,7 +119,7 @@ def fig3(args):
     from agpo_jax import detectors
     from agpo_jax.envs.maze import GOALS, LAYOUTS, SIZE
 
-    obs, _, _, returns, sources = maze_trajectories(args.per_source, args.seed)
+    obs, _, _, returns, sources = maze_sampler(args.per_source)(args.seed)
     states = np.concatenate(obs)
     detector = detectors.make("iforest", n_trees=args.trees, sample_size=256)
     params = jax.jit(detector.fit)(jax.random.PRNGKey(args.seed), states)
@@ -140,7 +151,8 @@ def fig3(args):
                                          mean_score=float(per_traj[sources == k].mean()))
                  for k in range(int(sources.max()) + 1)}
     record = dict(figure="fig3", task="maze", trajectories=len(obs), trees=args.trees,
-                  seed=args.seed, spearman_return_vs_mean_score=rho, by_source=by_source)
+                  seed=args.seed, spearman_return_vs_mean_score=rho, by_source=by_source,
+                  device=str(jax.devices()[0].device_kind), **provenance(args.argv))
     with open(args.out + ".json", "w") as f:
         json.dump(record, f, indent=2)
     print(json.dumps(record, indent=2))
@@ -163,16 +175,17 @@ def fig4(args):
     config = TrainConfig(**dict(preset(args.task), env=args.task, method="agpo",
                                 detector=args.detector))
     detector = make_detector(config)
-    demos = demo_lib.resolve_demos(config, *_dims(args.task))
+    sample = trajectory_sampler(args.task, args.per_source)
+    # A_q: the next-states of 20 trajectories from various policies (5 per source).
+    q_obs, q_actions, q_next, _, _ = sample(args.seed + 1)
+    # 20 fresh trajectories of known quality.
+    obs, actions, next_obs, returns, sources = sample(args.seed + 2)
+    demos = demo_lib.resolve_demos(config, q_obs[0].shape[-1], q_actions[0].shape[-1])
     key_d, key_q = jax.random.split(jax.random.PRNGKey(args.seed))
     a_d = fit_standardized(detector, key_d, jnp.asarray(demos.pairs()),
                            calibrate=config.calibrate_scores)
-    # A_q: the next-states of 20 trajectories from various policies (5 per source).
-    _, _, q_next, _, _ = trajectories(args.task, args.per_source, args.seed + 1)
     a_q = fit_standardized(detector, key_q, jnp.asarray(np.concatenate(q_next)),
                            calibrate=config.calibrate_scores)
-    # 20 fresh trajectories of known quality.
-    obs, actions, next_obs, returns, sources = trajectories(args.task, args.per_source, args.seed + 2)
     pairs = np.concatenate([np.concatenate(obs), np.concatenate(actions)], axis=-1)
     score = jax.jit(lambda fitted, x: score_standardized(detector, fitted, x))
     density = 1.0 - np.asarray(score(a_d, jnp.asarray(pairs)))            # 1 - A_d(s, a)
@@ -208,17 +221,12 @@ def fig4(args):
                   eval_trajectories=len(obs), seed=args.seed,
                   spearman_return_vs_mean_1_minus_Ad=rho_density,
                   spearman_return_vs_mean_bonus=rho_bonus, by_source=by_source,
-                  wall_s=time.time() - t0, device=str(jax.devices()[0].device_kind))
+                  wall_s=time.time() - t0, device=str(jax.devices()[0].device_kind),
+                  **provenance(args.argv))
     with open(args.out + ".json", "w") as f:
         json.dump(record, f, indent=2)
     print(json.dumps(record, indent=2))
     return record
-
-
-def _dims(task):
-    from agpo_jax import envs
-    env = envs.make(task)
-    return env.observation_size, env.action_size
 
 
 def main(argv=None):
@@ -232,6 +240,7 @@ def main(argv=None):
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", required=True, help="path without extension (.png, .json)")
     args = parser.parse_args(argv)
+    args.argv = argv
     if args.per_source is None:
         args.per_source = 10 if args.figure == "fig3" else 5
     return fig3(args) if args.figure == "fig3" else fig4(args)

@@ -172,15 +172,11 @@ def main(argv=None):
     if os.path.exists(path):
         print(f"{path} is already recorded; skipping")
         return None
-    from agpo_jax.config import TrainConfig
-    fields = {f: type(getattr(TrainConfig, f)) for f in TrainConfig.__dataclass_fields__}
-    overrides = {}
-    for item in args.set:
-        key, _, value = item.partition("=")
-        if key not in fields:
-            parser.error(f"--set {item}: unknown config field {key!r}")
-        overrides[key] = tuple(int(v) for v in value.split(",")) if fields[key] is tuple \
-            else fields[key](value)
+    from agpo_jax.config import parse_assignments
+    try:
+        overrides = parse_assignments(args.set)
+    except ValueError as error:
+        parser.error(f"--set: {error}")
     if args.demo_mix:
         overrides["demo_mix"] = args.demo_mix
     betas = [float(b) for b in args.beta_sweep.split(",")] if args.beta_sweep else None

@@ -96,7 +96,7 @@ def _load_progress(path, state, snapshot_template):
     return state, snapshots, meta
 
 
-def train_snapshots(config, seeds, log, time_budget, t_start, progress_path):
+def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path):
     """PPO with `seeds` vmapped seeds; keeps host copies of each eval's policies.
 
     After every eval it writes `progress_path` (all but the env states). A later call
@@ -106,7 +106,7 @@ def train_snapshots(config, seeds, log, time_budget, t_start, progress_path):
 
     from agpo_jax.methods import build
 
-    trainer = build(config)
+    trainer = build(config, env=env)
     hparams = config.hparams()
     keys = jax.random.split(jax.random.PRNGKey(config.seed), seeds)
     t0 = time.time()
@@ -141,7 +141,7 @@ def train_snapshots(config, seeds, log, time_budget, t_start, progress_path):
         log(f"step {steps:>11,}  {seeds * steps / max(train_s, 1e-9):>10,.0f} steps/s  "
             f"eval {' '.join(f'{r:9.1f}' for r in returns)}  mean {returns.mean():9.1f}")
     done = len(rows) == config.num_evals
-    return trainer, snapshots, rows, compile_s, train_s, dict(resumed=resumed, complete=done)
+    return snapshots, rows, compile_s, train_s, dict(resumed=resumed, complete=done)
 
 
 def main(argv=None):
@@ -158,7 +158,7 @@ def main(argv=None):
     parser.add_argument("--tiny", action="store_true", help="CPU smoke: a few maze updates")
     parser.add_argument("--train-only", action="store_true",
                         help="if training stops early (time budget), exit without making the pool")
-    parser.add_argument("--set", nargs="*", default=[], metavar="FIELD=VALUE",
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="config overrides, e.g. total_steps=... (recorded in the json)")
     args = parser.parse_args(argv)
     t_start = time.time()
@@ -167,10 +167,9 @@ def main(argv=None):
 
     from agpo_jax import demos as demo_lib
     from agpo_jax import envs
-    from agpo_jax.config import TrainConfig
+    from agpo_jax.config import TrainConfig, parse_assignments
     from agpo_jax.demos import collect, policies
     from agpo_jax.presets import preset
-    from agpo_jax.trainer.ppo import make_policy_fn
 
     task = "maze" if args.tiny else args.task
     counts = [int(c) for c in args.counts.split(",")] if args.counts else list(demo_lib.POOL_COUNTS)
@@ -181,9 +180,10 @@ def main(argv=None):
         values.update(num_envs=16, batch_size=16, num_minibatches=2, unroll_length=10,
                       update_epochs=2, num_eval_envs=4, total_steps=16 * 10 * args.num_evals * 4)
         counts = [3, 2, 2, 2] if not args.counts else counts
-    for item in args.set:
-        field, _, text = item.partition("=")
-        values[field] = type(getattr(TrainConfig(), field))(text) if text else text
+    try:
+        values.update(parse_assignments(args.set))
+    except ValueError as error:
+        parser.error(f"--set: {error}")
     config = TrainConfig(**values)  # checked here, before any compile
     os.makedirs(args.out, exist_ok=True)
     log_file = open(os.path.join(args.out, f"{task}_make_demos.log"), "a")
@@ -195,8 +195,9 @@ def main(argv=None):
 
     device = str(jax.devices()[0].device_kind)
     log(f"make_demos {task} on {device}, {datetime.date.today().isoformat()}, commit {commit()}")
-    trainer, snapshots, rows, compile_s, train_s, progress = train_snapshots(
-        config, args.seeds, log, args.time_budget, t_start,
+    env = envs.make(task, **config.env_overrides())
+    snapshots, rows, compile_s, train_s, progress = train_snapshots(
+        config, env, args.seeds, log, args.time_budget, t_start,
         os.path.join(args.out, f"{task}_progress.npz"))
     if not progress["complete"] and args.train_only:
         log(f"training stopped at eval {len(rows)} of {config.num_evals}; run again with the same "
@@ -210,12 +211,13 @@ def main(argv=None):
     chosen = choose_sources(eval_returns)
 
     # Roll every source out with one compiled program: params are an argument.
-    env = envs.make(task, **config.env_overrides())
     episode_length = config.episode_length or env.episode_length
-    make_policy = make_policy_fn(trainer.policy_apply, config.normalize_observations)
+    policy_header = dict(env=task, obs_size=env.observation_size, action_size=env.action_size,
+                         policy_hidden=list(config.policy_hidden),
+                         normalize_observations=config.normalize_observations)
     episodes = max(max(counts), args.check_episodes)
-    collector = collect.make_collector(
-        env, lambda p, obs: make_policy(p[0], p[1])(obs), episodes, episode_length)
+    collector = collect.make_collector(env, policies.policy_act(policy_header), episodes,
+                                       episode_length)
     pick = lambda tree, s: jax.tree.map(lambda x: x[s], tree)
     key = jax.random.PRNGKey(1000 + config.seed)
     sources = []
@@ -251,10 +253,7 @@ def main(argv=None):
     pool = demo_lib.from_trajectories(obs, actions, source_ids, returns, header)
     pool_file = os.path.join(args.out, f"{task}_pool.npz")
     demo_lib.save(pool_file, pool)
-    policy_header = dict(env=task, obs_size=env.observation_size, action_size=env.action_size,
-                         policy_hidden=list(config.policy_hidden),
-                         normalize_observations=config.normalize_observations,
-                         sources=header_sources)
+    policy_header["sources"] = header_sources
     sources_file = os.path.join(args.out, f"{task}_sources.npz")
     policies.save_policies(sources_file, policy_header, [s["params"] for s in sources],
                            [s["stats"] for s in sources])
@@ -277,8 +276,7 @@ def main(argv=None):
             f"episodes vs recorded {recorded['mean_return']:9.2f} "
             f"({'within' if checks[-1]['within_3se'] else 'OUTSIDE'} 3 standard errors)")
     summary = dict(task=task, device=device, date=header["date"], commit=header["commit"],
-                   command=made_by, config=config.to_dict() if hasattr(config, "to_dict") else
-                   {k: getattr(config, k) for k in config.__dataclass_fields__},
+                   command=made_by, config=config.to_dict(),
                    seeds=args.seeds, compile_s=compile_s, train_s=train_s,
                    resumed=progress["resumed"], training_complete=progress["complete"],
                    env_steps_per_s=args.seeds * rows[-1][0] / max(train_s, 1e-9),

@@ -73,3 +73,15 @@ def test_help_lists_every_config_field(capsys):
     text = capsys.readouterr().out
     for flag in ("--bonus-scale", "--refit-every", "--n-trees", "--seeds", "--resume", "--demo-mix"):
         assert flag in text
+
+
+def test_set_assignments_parse_like_the_flags():
+    from agpo_jax.config import parse_assignments
+    assert parse_assignments(["normalize_observations=false", "policy_hidden=8,8",
+                              "total_steps=2e6"]) == dict(normalize_observations=False,
+                                                          policy_hidden=(8, 8),
+                                                          total_steps=2_000_000)
+    with pytest.raises(ValueError, match="unknown config field 'nope'"):
+        parse_assignments(["nope=1"])
+    with pytest.raises(ValueError, match="write it as FIELD=VALUE"):
+        parse_assignments(["num_envs"])

@@ -26,7 +26,6 @@ DEFAULT_MIX = {"maze": (5, 5, 5, 5), "halfcheetah": (5, 5, 5, 5), "hopper": (4, 
 # The counts are ours (the paper gives only each set's mean return); one rule for both tasks.
 TABLE3 = {"demo1": (5, 5, 5, 5), "demo2": (7, 5, 4, 4), "demo3": (10, 4, 3, 3),
           "demo4": (12, 4, 2, 2), "demo5": (20, 0, 0, 0)}
-TABLE3_TASKS = ("halfcheetah", "cartpole_swingup")
 # Trajectories per source that make_demos.py writes into a pool: enough for Table 2 and 3.
 POOL_COUNTS = (20, 10, 10, 10)
 # Sparse tasks learn from their dense tasks' demos, as the paper does.
@@ -84,7 +83,7 @@ def resolve_demos(config, obs_size: int, action_size: int) -> Demos:
     return mix(pool, counts, seed=0)
 
 
-__all__ = ["DATA_DIR", "DEFAULT_MIX", "POOL_COUNTS", "TABLE3", "TABLE3_TASKS", "DemoError", "Demos",
+__all__ = ["DATA_DIR", "DEFAULT_MIX", "POOL_COUNTS", "TABLE3", "DemoError", "Demos",
            "from_trajectories", "load", "mix", "parse_mix", "pool_name", "pool_path",
            "resolve_demos", "save", "select_trajectories", "shipped_pool", "sources_path",
            "validate"]

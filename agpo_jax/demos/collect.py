@@ -1,10 +1,12 @@
 """Rolling out a policy into trajectories: demo pools, reload checks, Fig. 3/4 data.
 
-    trajectories = collect(env, act, key, num_episodes=10, episode_length=1000)  # act(obs)
+    run = make_collector(env, act, num_episodes=10, episode_length=1000)  # act(params, obs)
+    trajectories = split_episodes(*run(params, key))
     trajectories.returns           # [n] the task's return of each episode
 
 One compiled program runs all episodes side by side (a vmapped env, a scan
-over time); an episode ends at its first `done` and keeps that step.
+over time); an episode ends at its first `done` and keeps that step. The
+policy's params are an argument, so the same program rolls out many policies.
 """
 
 from __future__ import annotations
@@ -60,10 +62,3 @@ def split_episodes(obs, action, next_obs, reward, alive) -> Trajectories:
         out_next.append(next_obs[:length, i])
     returns = (reward * alive).sum(0)
     return Trajectories(out_obs, out_act, out_next, returns.astype(np.float64))
-
-
-def collect(env: Env, act: Callable, key: jax.Array, num_episodes: int,
-            episode_length: int) -> Trajectories:
-    """Episodes of a deterministic policy `act(obs)`."""
-    run = make_collector(env, lambda _, obs: act(obs), num_episodes, episode_length)
-    return split_episodes(*run((), key))

@@ -9,10 +9,13 @@ File format (`<task>_sources.npz`):
 
     policy = load_policy(path, source=0)       # -> SourcePolicy
     act = policy.act                           # obs [..., obs_size] -> action in [-1, 1]
+    act_any = policy_act(header)               # ((params, obs_stats), obs) -> action, for
+                                               # one compiled rollout of many sources
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 from typing import Any, Dict, NamedTuple, Sequence
@@ -36,6 +39,13 @@ class SourcePolicy(NamedTuple):
 def _network(header):
     return networks.make_policy_network(header["obs_size"], header["action_size"],
                                         tuple(header["policy_hidden"]))
+
+
+def policy_act(header: Dict[str, Any]):
+    """((params, obs_stats), obs) -> deterministic action, for the policies a header describes
+    (its obs_size, action_size, policy_hidden and normalize_observations)."""
+    make = make_policy_fn(_network(header).apply, header["normalize_observations"])
+    return lambda policy, obs: make(*policy)(obs)
 
 
 def save_policies(path: str, header: Dict[str, Any], params: Sequence[Any],
@@ -80,5 +90,5 @@ def load_policy(path: str, source: int = 0) -> SourcePolicy:
         stats = normalizer.RunningStats(jnp.asarray(data[f"s{source}_obs_mean"]),
                                         jnp.asarray(data[f"s{source}_obs_var"]), jnp.ones(()))
     params = jax.tree.unflatten(treedef, loaded)
-    act = make_policy_fn(network.apply, header["normalize_observations"])(params, stats)
+    act = functools.partial(policy_act(header), (params, stats))
     return SourcePolicy(params, stats, act, dict(header["sources"][source]))

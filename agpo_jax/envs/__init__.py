@@ -81,8 +81,7 @@ register("probe_target", _probe("TargetAction"))
 BRAX_TASKS = ("halfcheetah", "hopper", "reacher", "swimmer", "walker2d", "halfcheetah_sparse",
               "walker2d_sparse")
 # Tasks that need MJX (slow to compile on CPU); the rest are pure JAX.
-MJX_TASKS = ("halfcheetah", "hopper", "reacher", "swimmer", "walker2d", "halfcheetah_sparse",
-             "walker2d_sparse", "cartpole_swingup", "cartpole_swingup_sparse", "finger_spin")
+MJX_TASKS = BRAX_TASKS + ("cartpole_swingup", "cartpole_swingup_sparse", "finger_spin")
 
 __all__ = ["BRAX_TASKS", "AutoResetWrapper", "Env", "EpisodeWrapper", "MJX_TASKS", "State", "VmapWrapper",
            "make", "names", "register", "wrap"]
