@@ -7,6 +7,9 @@ Rows, each in its own subprocess so that its peak GPU memory is its own:
   agpo_if    our AGPO with the isolation forest
   agpo_svm   our AGPO with the one-class SVM
   agpo_if_5  AGPO (iforest), 5 seeds in one vmapped program
+  pieces_ppo, pieces_agpo_if, pieces_agpo_svm (not in the default set)
+             each compiled piece of one update timed apart (rollout, bonus update,
+             learn = GAE + epochs x minibatches, evaluate), to show where the time goes
 
 Every row uses the env's preset (Brax's halfcheetah PPO settings by default) and
 reports env steps/s after compile, compile time and peak device memory, as JSON
@@ -29,6 +32,7 @@ import time
 from provenance import commit
 
 ROWS = ("raw", "brax_ppo", "ppo", "agpo_if", "agpo_svm", "agpo_if_5")
+PIECES = ("pieces_ppo", "pieces_agpo_if", "pieces_agpo_svm")
 
 
 def _peak_memory_mb():
@@ -102,6 +106,47 @@ def row_ours(env_name, steps, tiny, method, detector="iforest", seeds=1):
             "eval_return": float(metrics["eval/task_return"].mean())}
 
 
+def _best_time(fn, repeats=3):
+    import jax
+    jax.block_until_ready(fn())  # compile
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.time()
+        jax.block_until_ready(fn())
+        best = min(best, time.time() - t)
+    return best
+
+
+def row_pieces(env_name, steps, tiny, method, detector="iforest"):
+    """Seconds per update of each piece of the trainer, compiled and timed apart.
+
+    The bonus update's cost is averaged over `refit_every` updates (one refit per
+    refit_every calls, a buffer insert on the others)."""
+    import jax
+    from agpo_jax.methods import build
+
+    config = _config(env_name, steps, tiny, method=method, detector=detector)
+    trainer = build(config)
+    hparams = config.hparams()
+    state = jax.block_until_ready(jax.jit(trainer.init)(jax.random.PRNGKey(0), hparams))
+    pieces = {name: jax.jit(fn) for name, fn in trainer.pieces.items()}
+    data = jax.block_until_ready(pieces["rollout"](state))
+    seconds = {"rollout": _best_time(lambda: pieces["rollout"](state)),
+               "learn": _best_time(lambda: pieces["learn"](state, data, hparams))}
+    every = max(int(getattr(config, "refit_every", 1) or 1), 1)
+    refit = state.replace(update_step=jax.numpy.asarray(every - 1, jax.numpy.int32))
+    insert = state.replace(update_step=jax.numpy.asarray(0, jax.numpy.int32))
+    seconds["bonus_update"] = ((every - 1) * _best_time(lambda: pieces["bonus_update"](insert, data))
+                               + _best_time(lambda: pieces["bonus_update"](refit, data))) / every
+    eval_s = _best_time(lambda: pieces["evaluate"](state), repeats=1)
+    seconds["evaluate"] = eval_s / config.updates_per_eval  # one eval per chunk
+    total = sum(seconds.values())
+    return {"steps_per_s": config.steps_per_update / total, "compile_s": None,
+            "envs": config.num_envs, "seeds": 1,
+            "pieces_ms": {k: round(1e3 * v, 3) for k, v in seconds.items()},
+            "pieces_share": {k: round(v / total, 3) for k, v in seconds.items()}}
+
+
 def row_brax(env_name, steps, tiny):
     import jax
     import jax.numpy as jnp
@@ -148,8 +193,14 @@ def run_row(name, env_name, steps, tiny):
         result = row_ours(env_name, steps, tiny, "agpo", "ocsvm")
     elif name == "agpo_if_5":
         result = row_ours(env_name, steps, tiny, "agpo", "iforest", seeds=5)
+    elif name == "pieces_ppo":
+        result = row_pieces(env_name, steps, tiny, "ppo")
+    elif name == "pieces_agpo_if":
+        result = row_pieces(env_name, steps, tiny, "agpo", "iforest")
+    elif name == "pieces_agpo_svm":
+        result = row_pieces(env_name, steps, tiny, "agpo", "ocsvm")
     else:
-        raise ValueError(f"unknown row {name!r}; rows are {', '.join(ROWS)}")
+        raise ValueError(f"unknown row {name!r}; rows are {', '.join(ROWS + PIECES)}")
     result["peak_mem_mb"] = _peak_memory_mb()
     return result
 
@@ -167,8 +218,12 @@ def markdown(results, args, device):
             lines.append(f"| {name} | | | | | failed: {r['error'][:120]} |")
             continue
         note = f"eval return {r['eval_return']:.1f}" if "eval_return" in r else ""
+        if "pieces_ms" in r:
+            note = "ms per update: " + ", ".join(
+                f"{k} {v:g} ({100 * r['pieces_share'][k]:.0f}%)" for k, v in r["pieces_ms"].items())
         lines.append(f"| {name} | {r['envs']} x {r['seeds']} | {r['steps_per_s']:,.0f} | "
-                     f"{r['compile_s']:.1f} | {r['peak_mem_mb']:,.0f} | {note} |")
+                     f"{'-' if r['compile_s'] is None else format(r['compile_s'], '.1f')} | "
+                     f"{r['peak_mem_mb']:,.0f} | {note} |")
     return "\n".join(lines) + "\n"
 
 

@@ -66,6 +66,10 @@ class Trainer(NamedTuple):
     train: Callable[[jax.Array, HParams], tuple]
     policy_apply: Callable[[Any, jax.Array], jax.Array]
     config: TrainConfig
+    # The compiled pieces of one update, apart, for profiling (experiments/bench_train.py):
+    # rollout(state) -> data; bonus_update(state, data); learn(state, data, hparams);
+    # evaluate(state). `chunk` composes the same functions.
+    pieces: Dict[str, Callable]
 
 
 def make_policy_fn(policy_apply, normalize_observations: bool):
@@ -183,6 +187,17 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         return gae(rewards, values, next_values, data.terminated, data.done,
                    hparams.discounting, hparams.gae_lambda)
 
+    def _learn(params, opt_state, obs_stats, data, hparams, key):
+        """GAE, then update_epochs passes of num_minibatches minibatches."""
+        advantages, targets = _advantages(params, obs_stats, data, hparams)
+        # [U, T, B, ...] -> sequences [U * B, T, ...], as Brax batches them.
+        to_sequences = lambda x: jnp.swapaxes(x, 1, 2).reshape((-1, unroll) + x.shape[3:])
+        sequences = jax.tree.map(to_sequences, (data, advantages, targets))
+        epoch = lambda c, k: _update_epoch(c, k, sequences, obs_stats, hparams)
+        (params, opt_state), loss_metrics = jax.lax.scan(
+            epoch, (params, opt_state), jax.random.split(key, config.update_epochs))
+        return params, opt_state, {k: v.mean() for k, v in loss_metrics.items()}
+
     def _update_step(state: TrainState, hparams: HParams):
         """Rollout, bonus update, normaliser update, GAE, then epochs x minibatches."""
         key, key_rollout, key_bonus, key_epochs = jax.random.split(state.key, 4)
@@ -194,15 +209,8 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
                                                   state.update_step)
         obs_stats = (normalizer.update(state.obs_stats, data.obs)
                      if config.normalize_observations else state.obs_stats)
-        advantages, targets = _advantages(state.params, obs_stats, data, hparams)
-        # [U, T, B, ...] -> sequences [U * B, T, ...], as Brax batches them.
-        to_sequences = lambda x: jnp.swapaxes(x, 1, 2).reshape((-1, unroll) + x.shape[3:])
-        sequences = jax.tree.map(to_sequences, (data, advantages, targets))
-        epoch = lambda c, k: _update_epoch(c, k, sequences, obs_stats, hparams)
-        (params, opt_state), loss_metrics = jax.lax.scan(
-            epoch, (state.params, state.opt_state),
-            jax.random.split(key_epochs, config.update_epochs))
-        metrics = {k: v.mean() for k, v in loss_metrics.items()}
+        params, opt_state, metrics = _learn(state.params, state.opt_state, obs_stats, data,
+                                            hparams, key_epochs)
         metrics.update(rollout_metrics)
         metrics.update(bonus_metrics)
         metrics["bonus/mean"] = data.bonus.mean()
@@ -278,5 +286,21 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         state = init(key, hparams)
         return jax.lax.scan(lambda s, _: chunk(s, hparams), state, None, length=config.num_evals)
 
+    def rollout_piece(state: TrainState):
+        return _rollout(state.params, state.obs_stats, state.bonus_state, state.env_state,
+                        state.episode_return, state.key)[2]
+
+    def bonus_piece(state: TrainState, data: Transition):
+        batch = BonusBatch(data.obs, data.action, data.next_obs, data.done)
+        return bonus.update(state.key, state.bonus_state, batch, state.update_step)
+
+    def learn_piece(state: TrainState, data: Transition, hparams: HParams):
+        return _learn(state.params, state.opt_state, state.obs_stats, data, hparams, state.key)
+
+    def evaluate_piece(state: TrainState):
+        return _evaluate(state.params, state.obs_stats, state.key)
+
+    pieces = {"rollout": rollout_piece, "bonus_update": bonus_piece, "learn": learn_piece,
+              "evaluate": evaluate_piece}
     return Trainer(init=init, chunk=chunk, train=train, policy_apply=policy_net.apply,
-                   config=config)
+                   config=config, pieces=pieces)
