@@ -180,27 +180,21 @@ def row_brax(env_name, steps, tiny):
             "envs": config.num_envs, "seeds": 1, "eval_return": float(last.get("eval/episode_reward", 0))}
 
 
+# row name -> (function, extra arguments after (env_name, steps, tiny))
+_ROW_FUNCTIONS = {
+    "raw": (row_raw, ()), "brax_ppo": (row_brax, ()),
+    "ppo": (row_ours, ("ppo",)), "agpo_if": (row_ours, ("agpo", "iforest")),
+    "agpo_svm": (row_ours, ("agpo", "ocsvm")), "agpo_if_5": (row_ours, ("agpo", "iforest", 5)),
+    "pieces_ppo": (row_pieces, ("ppo",)), "pieces_agpo_if": (row_pieces, ("agpo", "iforest")),
+    "pieces_agpo_svm": (row_pieces, ("agpo", "ocsvm")),
+}
+
+
 def run_row(name, env_name, steps, tiny):
-    if name == "raw":
-        result = row_raw(env_name, steps, tiny)
-    elif name == "brax_ppo":
-        result = row_brax(env_name, steps, tiny)
-    elif name == "ppo":
-        result = row_ours(env_name, steps, tiny, "ppo")
-    elif name == "agpo_if":
-        result = row_ours(env_name, steps, tiny, "agpo", "iforest")
-    elif name == "agpo_svm":
-        result = row_ours(env_name, steps, tiny, "agpo", "ocsvm")
-    elif name == "agpo_if_5":
-        result = row_ours(env_name, steps, tiny, "agpo", "iforest", seeds=5)
-    elif name == "pieces_ppo":
-        result = row_pieces(env_name, steps, tiny, "ppo")
-    elif name == "pieces_agpo_if":
-        result = row_pieces(env_name, steps, tiny, "agpo", "iforest")
-    elif name == "pieces_agpo_svm":
-        result = row_pieces(env_name, steps, tiny, "agpo", "ocsvm")
-    else:
+    if name not in _ROW_FUNCTIONS:
         raise ValueError(f"unknown row {name!r}; rows are {', '.join(ROWS + PIECES)}")
+    function, extra = _ROW_FUNCTIONS[name]
+    result = function(env_name, steps, tiny, *extra)
     result["peak_mem_mb"] = _peak_memory_mb()
     return result
 
@@ -247,6 +241,9 @@ def main():
         SETTINGS.update(parse_assignments(args.set))
     except ValueError as error:
         parser.error(f"--set: {error}")
+    unknown = [r for r in (args.row or args.rows).split(",") if r not in _ROW_FUNCTIONS]
+    if unknown:
+        parser.error(f"unknown row(s) {', '.join(unknown)}; rows are {', '.join(ROWS + PIECES)}")
     if args.row:
         print("RESULT " + json.dumps(run_row(args.row, args.env, args.steps, args.tiny)))
         return
