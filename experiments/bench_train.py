@@ -32,7 +32,6 @@ import time
 from provenance import commit
 
 ROWS = ("raw", "brax_ppo", "ppo", "agpo_if", "agpo_svm", "agpo_if_5")
-PIECES = ("pieces_ppo", "pieces_agpo_if", "pieces_agpo_svm")
 
 
 def _peak_memory_mb():
@@ -123,6 +122,7 @@ def row_pieces(env_name, steps, tiny, method, detector="iforest"):
     The bonus update's cost is averaged over `refit_every` updates (one refit per
     refit_every calls, a buffer insert on the others)."""
     import jax
+    import jax.numpy as jnp
     from agpo_jax.methods import build
 
     config = _config(env_name, steps, tiny, method=method, detector=detector)
@@ -133,9 +133,9 @@ def row_pieces(env_name, steps, tiny, method, detector="iforest"):
     data = jax.block_until_ready(pieces["rollout"](state))
     seconds = {"rollout": _best_time(lambda: pieces["rollout"](state)),
                "learn": _best_time(lambda: pieces["learn"](state, data, hparams))}
-    every = max(int(getattr(config, "refit_every", 1) or 1), 1)
-    refit = state.replace(update_step=jax.numpy.asarray(every - 1, jax.numpy.int32))
-    insert = state.replace(update_step=jax.numpy.asarray(0, jax.numpy.int32))
+    every = config.refit_every
+    refit = state.replace(update_step=jnp.asarray(every - 1, jnp.int32))
+    insert = state.replace(update_step=jnp.asarray(0, jnp.int32))
     seconds["bonus_update"] = ((every - 1) * _best_time(lambda: pieces["bonus_update"](insert, data))
                                + _best_time(lambda: pieces["bonus_update"](refit, data))) / every
     eval_s = _best_time(lambda: pieces["evaluate"](state), repeats=1)
@@ -191,9 +191,7 @@ _ROW_FUNCTIONS = {
 
 
 def run_row(name, env_name, steps, tiny):
-    if name not in _ROW_FUNCTIONS:
-        raise ValueError(f"unknown row {name!r}; rows are {', '.join(ROWS + PIECES)}")
-    function, extra = _ROW_FUNCTIONS[name]
+    function, extra = _ROW_FUNCTIONS[name]  # names are checked in main()
     result = function(env_name, steps, tiny, *extra)
     result["peak_mem_mb"] = _peak_memory_mb()
     return result
@@ -243,7 +241,7 @@ def main():
         parser.error(f"--set: {error}")
     unknown = [r for r in (args.row or args.rows).split(",") if r not in _ROW_FUNCTIONS]
     if unknown:
-        parser.error(f"unknown row(s) {', '.join(unknown)}; rows are {', '.join(ROWS + PIECES)}")
+        parser.error(f"unknown row(s) {', '.join(unknown)}; rows are {', '.join(_ROW_FUNCTIONS)}")
     if args.row:
         print("RESULT " + json.dumps(run_row(args.row, args.env, args.steps, args.tiny)))
         return
