@@ -75,18 +75,43 @@ def row_raw(env_name, steps, tiny):
     t = time.time()
     state = jax.block_until_ready(run(state, jax.random.PRNGKey(1)))
     compile_time = time.time() - t
-    t = time.time()
-    jax.block_until_ready(run(state, jax.random.PRNGKey(2)))
-    return {"steps_per_s": n * length / (time.time() - t), "compile_s": compile_time,
-            "envs": n, "seeds": 1}
+    # A scan's output state can differ from reset's in weak types, and the first call on it
+    # traces again: warm that up too, then time the best of three calls.
+    state = jax.block_until_ready(run(state, jax.random.PRNGKey(2)))
+    best = _best_time(lambda: run(state, jax.random.PRNGKey(3)))
+    return {"steps_per_s": n * length / best, "compile_s": compile_time, "envs": n, "seeds": 1}
+
+
+def _build(config):
+    """The trainer; where the task ships no demo pool yet, its demo-using methods get a
+    stand-in set (`STAND_IN_PAIRS` Gaussian states, uniform actions): the detectors' and
+    the bonus's cost depends on the number of pairs, not on what they show."""
+    import numpy as np
+    from agpo_jax import demos as demo_lib
+    from agpo_jax import envs
+    from agpo_jax.methods import build
+
+    env = envs.make(config.env, **config.env_overrides())
+    if not config.uses_demos or config.demos or os.path.exists(demo_lib.pool_path(config.env)):
+        return build(config, env), ""
+    rng = np.random.default_rng(0)
+    n, length = STAND_IN_PAIRS, 1000
+    obs = rng.normal(size=(n, env.observation_size)).astype(np.float32)
+    actions = rng.uniform(-1, 1, size=(n, env.action_size)).astype(np.float32)
+    stand_in = demo_lib.from_trajectories(
+        np.split(obs, n // length), np.split(actions, n // length),
+        [k % 4 for k in range(n // length)], [0.0] * (n // length), dict(env=config.env))
+    return build(config, env, stand_in), f"stand-in demos ({n:,} random pairs: no pool ships)"
+
+
+STAND_IN_PAIRS = 20_000  # the size of the paper's default demo set (Table 2)
 
 
 def row_ours(env_name, steps, tiny, method, detector="iforest", seeds=1):
     import jax
-    from agpo_jax.methods import build
 
     config = _config(env_name, steps, tiny, method=method, detector=detector)
-    trainer = build(config)
+    trainer, demo_note = _build(config)
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
     hparams = config.hparams()
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
@@ -102,7 +127,7 @@ def row_ours(env_name, steps, tiny, method, detector="iforest", seeds=1):
     return {"steps_per_s": seeds * config.steps_per_eval / elapsed, "compile_s": compile_time,
             "envs": config.num_envs, "seeds": seeds, "wall_s": elapsed,
             "env_steps_per_seed": config.steps_per_eval,
-            "eval_return": float(metrics["eval/task_return"].mean())}
+            "eval_return": float(metrics["eval/task_return"].mean()), "demos": demo_note}
 
 
 def _best_time(fn, repeats=3):
@@ -123,10 +148,9 @@ def row_pieces(env_name, steps, tiny, method, detector="iforest"):
     refit_every calls, a buffer insert on the others)."""
     import jax
     import jax.numpy as jnp
-    from agpo_jax.methods import build
 
     config = _config(env_name, steps, tiny, method=method, detector=detector)
-    trainer = build(config)
+    trainer, demo_note = _build(config)
     hparams = config.hparams()
     state = jax.block_until_ready(jax.jit(trainer.init)(jax.random.PRNGKey(0), hparams))
     pieces = {name: jax.jit(fn) for name, fn in trainer.pieces.items()}
@@ -144,7 +168,8 @@ def row_pieces(env_name, steps, tiny, method, detector="iforest"):
     return {"steps_per_s": config.steps_per_update / total, "compile_s": None,
             "envs": config.num_envs, "seeds": 1,
             "pieces_ms": {k: round(1e3 * v, 3) for k, v in seconds.items()},
-            "pieces_share": {k: round(v / total, 3) for k, v in seconds.items()}}
+            "pieces_share": {k: round(v / total, 3) for k, v in seconds.items()},
+            "demos": demo_note}
 
 
 def row_brax(env_name, steps, tiny):
@@ -213,6 +238,7 @@ def markdown(results, args, device):
         if "pieces_ms" in r:
             note = "ms per update: " + ", ".join(
                 f"{k} {v:g} ({100 * r['pieces_share'][k]:.0f}%)" for k, v in r["pieces_ms"].items())
+        note = "; ".join(x for x in (note, r.get("demos", "")) if x)
         lines.append(f"| {name} | {r['envs']} x {r['seeds']} | {r['steps_per_s']:,.0f} | "
                      f"{'-' if r['compile_s'] is None else format(r['compile_s'], '.1f')} | "
                      f"{r['peak_mem_mb']:,.0f} | {note} |")
