@@ -6,7 +6,11 @@ For one dense task it:
   2. picks four sources of distinct quality from those snapshots: Source 1 is the best
      one; Sources 2-4 are the snapshots whose eval returns lie nearest to 45%, 30% and
      15% of the way from the worst snapshot's return to the best's (checkpoints early in
-     training and other seeds, as in the paper's Table 1);
+     training and other seeds, as in the paper's Table 1). With `--rescore-episodes N`
+     every snapshot is first scored again over N deterministic episodes, for tasks (such
+     as reacher, with its random targets) whose training evals are too noisy to rank
+     snapshots; if the chosen sources still come out of order in the pool, nothing is
+     written and the message says so;
   3. rolls out `POOL_COUNTS` deterministic episodes of each source (at least 10) and
      records each source's mean return and std over them;
   4. writes `<task>_pool.npz` (the demo format of agpo_jax/demos/dataset.py),
@@ -158,6 +162,9 @@ def main(argv=None):
     parser.add_argument("--tiny", action="store_true", help="CPU smoke: a few maze updates")
     parser.add_argument("--train-only", action="store_true",
                         help="if training stops early (time budget), exit without making the pool")
+    parser.add_argument("--rescore-episodes", type=int, default=0, metavar="N",
+                        help="before choosing the sources, score every snapshot again over N "
+                             "deterministic episodes (for tasks whose training evals are noisy)")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="config overrides, e.g. total_steps=... (recorded in the json)")
     args = parser.parse_args(argv)
@@ -208,17 +215,29 @@ def main(argv=None):
         writer.writerow(["env_steps", "train_s"] + [f"return_seed{s}" for s in range(args.seeds)])
         writer.writerows(rows)
     eval_returns = np.array([r[2:] for r in rows])
-    chosen = choose_sources(eval_returns)
-
-    # Roll every source out with one compiled program: params are an argument.
     episode_length = config.episode_length or env.episode_length
     policy_header = dict(env=task, obs_size=env.observation_size, action_size=env.action_size,
                          policy_hidden=list(config.policy_hidden),
                          normalize_observations=config.normalize_observations)
-    episodes = max(max(counts), args.check_episodes)
-    collector = collect.make_collector(env, policies.policy_act(policy_header), episodes,
-                                       episode_length)
+    act = policies.policy_act(policy_header)
     pick = lambda tree, s: jax.tree.map(lambda x: x[s], tree)
+    rescored = None
+    if args.rescore_episodes:
+        t = time.time()
+        scorer = collect.make_collector(env, act, args.rescore_episodes, episode_length)
+        rescored = np.zeros_like(eval_returns)
+        for e, snapshot in enumerate(snapshots):
+            for s in range(args.seeds):
+                traj = collect.split_episodes(*scorer(pick(snapshot, s), jax.random.PRNGKey(e * 97 + s)))
+                rescored[e, s] = traj.returns.mean()
+        log(f"rescored {rescored.size} snapshots over {args.rescore_episodes} episodes each in "
+            f"{time.time() - t:.0f} s; returns {rescored.min():.1f} .. {rescored.max():.1f}")
+        eval_returns = rescored
+    chosen = choose_sources(eval_returns)
+
+    # Roll every source out with one compiled program: params are an argument.
+    episodes = max(max(counts), args.check_episodes)
+    collector = collect.make_collector(env, act, episodes, episode_length)
     key = jax.random.PRNGKey(1000 + config.seed)
     sources = []
     for k, (e, s) in enumerate(chosen):
@@ -229,8 +248,14 @@ def main(argv=None):
         sources.append(dict(params=params, stats=stats, traj=traj, eval_index=e, seed=s,
                             env_steps=rows[e][0], eval_return=float(eval_returns[e, s]),
                             rollout_s=time.time() - t))
-    # Source 1 is the best by the pool's own episodes.
-    sources.sort(key=lambda src: -src["traj"].returns[:counts[0]].mean())
+    # Source 1 is the best by the episodes rolled out here; the pool must keep that order.
+    sources.sort(key=lambda src: -src["traj"].returns.mean())
+    pool_means = [src["traj"].returns[:n].mean() for src, n in zip(sources, counts)]
+    if not all(a > b for a, b in zip(pool_means, pool_means[1:])):
+        raise SystemExit(
+            f"make_demos: the chosen sources are not of distinct quality (pool means "
+            f"{', '.join(f'{m:.1f}' for m in pool_means)}); nothing written. Run again with the "
+            f"same --out (training resumes as done) and --rescore-episodes 50, or more seeds.")
     obs, actions, source_ids, returns, header_sources = [], [], [], [], []
     for k, (src, n) in enumerate(zip(sources, counts)):
         r = src["traj"].returns[:n]
@@ -280,7 +305,9 @@ def main(argv=None):
                    seeds=args.seeds, compile_s=compile_s, train_s=train_s,
                    resumed=progress["resumed"], training_complete=progress["complete"],
                    env_steps_per_s=args.seeds * rows[-1][0] / max(train_s, 1e-9),
-                   final_eval_returns=list(eval_returns[-1]), sources=header_sources,
+                   final_eval_returns=[r for r in rows[-1][2:]], sources=header_sources,
+                   rescore_episodes=args.rescore_episodes,
+                   rescored_returns=None if rescored is None else rescored.tolist(),
                    chosen=[dict(eval_index=s["eval_index"], seed=s["seed"]) for s in sources],
                    reload_check=checks, pool_mb=os.path.getsize(pool_file) / 2**20,
                    sources_mb=os.path.getsize(sources_file) / 2**20,
