@@ -42,8 +42,10 @@ PRESETS: Dict[str, Dict[str, Any]] = {
     "swimmer": dict(_BRAX_HALFCHEETAH, discounting=0.995),
     # Brax's notebook preset for reacher (reward_scaling 5, unroll 50, 8 epochs, batch 256),
     # without its action_repeat 4, which agpo_jax does not implement; 10M steps as in the paper.
+    # Episodes of 50 steps, as Gym's Reacher-v2 that the paper uses (its Table 2: 20
+    # trajectories hold 1,000 pairs); Brax's reacher has the same 0.02 s control step.
     "reacher": dict(_BRAX_HALFCHEETAH, reward_scaling=5.0, unroll_length=50, batch_size=256,
-                    total_steps=10_000_000),
+                    total_steps=10_000_000, episode_length=50),
 }
 # MuJoCo Playground's tuned Brax PPO config for DM Control
 # (mujoco_playground/config/dm_control_suite_params.py, brax_ppo_config): unroll 30,
