@@ -252,10 +252,13 @@ def main(argv=None):
     sources.sort(key=lambda src: -src["traj"].returns.mean())
     pool_means = [src["traj"].returns[:n].mean() for src, n in zip(sources, counts)]
     if not all(a > b for a, b in zip(pool_means, pool_means[1:])):
-        raise SystemExit(
-            f"make_demos: the chosen sources are not of distinct quality (pool means "
-            f"{', '.join(f'{m:.1f}' for m in pool_means)}); nothing written. Run again with the "
-            f"same --out (training resumes as done) and --rescore-episodes 50, or more seeds.")
+        problem = (f"the chosen sources are not of distinct quality (pool means "
+                   f"{', '.join(f'{m:.1f}' for m in pool_means)})")
+        if not args.tiny:  # the smoke run trains too little to tell its sources apart
+            raise SystemExit(f"make_demos: {problem}; nothing written. Run again with the same "
+                             f"--out (training resumes as done) and --rescore-episodes 50, or "
+                             f"more seeds.")
+        log(f"--tiny: {problem}; written anyway")
     obs, actions, source_ids, returns, header_sources = [], [], [], [], []
     for k, (src, n) in enumerate(zip(sources, counts)):
         r = src["traj"].returns[:n]

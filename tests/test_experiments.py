@@ -59,7 +59,12 @@ def test_make_demos_tiny_writes_a_pool_whose_sources_reload(tmp_path):
     from agpo_jax.demos import policies
 
     summary = make_demos.main(["--tiny", "--out", str(tmp_path), "--seeds", "2",
-                               "--num-evals", "4", "--check-episodes", "4"])
+                               "--num-evals", "4", "--check-episodes", "4",
+                               "--rescore-episodes", "3"])
+    rescored = np.array(summary["rescored_returns"])
+    assert rescored.shape == (4, 2)  # every snapshot (4 evals x 2 seeds) scored again
+    for source, where in zip(summary["sources"], summary["chosen"]):  # ... and chosen on that
+        assert source["eval_return"] == pytest.approx(rescored[where["eval_index"], where["seed"]])
     pool = demo_lib.load(str(tmp_path / "maze_pool.npz"), 2, 2)
     np.testing.assert_array_equal(pool.source_counts(), [3, 2, 2, 2])
     recorded = [s["mean_return"] for s in pool.header["sources"]]
