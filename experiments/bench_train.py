@@ -75,11 +75,13 @@ def row_raw(env_name, steps, tiny):
     t = time.time()
     state = jax.block_until_ready(run(state, jax.random.PRNGKey(1)))
     compile_time = time.time() - t
-    # A scan's output state can differ from reset's in weak types, and the first call on it
-    # traces again: warm that up too, then time the best of three calls.
-    state = jax.block_until_ready(run(state, jax.random.PRNGKey(2)))
-    best = _best_time(lambda: run(state, jax.random.PRNGKey(3)))
+    # A scan's output state can differ from reset's in weak types, so the first call on it
+    # traces again; _best_time's warm-up call takes that, then it times three.
+    best = _best_time(lambda: run(state, jax.random.PRNGKey(2)))
     return {"steps_per_s": n * length / best, "compile_s": compile_time, "envs": n, "seeds": 1}
+
+
+STAND_IN_PAIRS = 20_000  # the size of the paper's default demo set (Table 2)
 
 
 def _build(config):
@@ -102,9 +104,6 @@ def _build(config):
         np.split(obs, n // length), np.split(actions, n // length),
         [k % 4 for k in range(n // length)], [0.0] * (n // length), dict(env=config.env))
     return build(config, env, stand_in), f"stand-in demos ({n:,} random pairs: no pool ships)"
-
-
-STAND_IN_PAIRS = 20_000  # the size of the paper's default demo set (Table 2)
 
 
 def row_ours(env_name, steps, tiny, method, detector="iforest", seeds=1):

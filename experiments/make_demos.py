@@ -250,7 +250,8 @@ def main(argv=None):
                             rollout_s=time.time() - t))
     # Source 1 is the best by the episodes rolled out here; the pool must keep that order.
     sources.sort(key=lambda src: -src["traj"].returns.mean())
-    pool_means = [src["traj"].returns[:n].mean() for src, n in zip(sources, counts)]
+    pool_returns = [src["traj"].returns[:n] for src, n in zip(sources, counts)]
+    pool_means = [r.mean() for r in pool_returns]
     if not all(a > b for a, b in zip(pool_means, pool_means[1:])):
         problem = (f"the chosen sources are not of distinct quality (pool means "
                    f"{', '.join(f'{m:.1f}' for m in pool_means)})")
@@ -260,8 +261,7 @@ def main(argv=None):
                              f"more seeds.")
         log(f"--tiny: {problem}; written anyway")
     obs, actions, source_ids, returns, header_sources = [], [], [], [], []
-    for k, (src, n) in enumerate(zip(sources, counts)):
-        r = src["traj"].returns[:n]
+    for k, (src, n, r) in enumerate(zip(sources, counts, pool_returns)):
         obs += src["traj"].obs[:n]
         actions += src["traj"].actions[:n]
         source_ids += [k] * n
@@ -308,7 +308,7 @@ def main(argv=None):
                    seeds=args.seeds, compile_s=compile_s, train_s=train_s,
                    resumed=progress["resumed"], training_complete=progress["complete"],
                    env_steps_per_s=args.seeds * rows[-1][0] / max(train_s, 1e-9),
-                   final_eval_returns=[r for r in rows[-1][2:]], sources=header_sources,
+                   final_eval_returns=list(rows[-1][2:]), sources=header_sources,
                    rescore_episodes=args.rescore_episodes,
                    rescored_returns=None if rescored is None else rescored.tolist(),
                    chosen=[dict(eval_index=s["eval_index"], seed=s["seed"]) for s in sources],

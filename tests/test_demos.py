@@ -31,29 +31,22 @@ def test_maze_sources_are_clearly_ordered_and_match_header(pool):
     np.testing.assert_allclose(returns, recorded, rtol=1e-5)
 
 
-def _shipped_tasks():
-    return sorted(os.path.basename(p)[: -len("_pool.npz")]
-                  for p in glob.glob(os.path.join(demo_lib.DATA_DIR, "*_pool.npz")))
-
-
 def test_every_shipped_pool_matches_its_env_and_gives_the_table2_set():
     from test_envs import EXPECTED_SIZES  # the env sizes that test_envs checks against the envs
 
     from agpo_jax.config import TrainConfig
-    sizes = dict(EXPECTED_SIZES, maze=(2, 2))
-    users = {task: [task] for task in _shipped_tasks()}
-    for env_name, task in demo_lib.POOL_OF.items():
-        users.setdefault(task, []).append(env_name)
-    for task in _shipped_tasks():
-        for env_name in sorted(set(users[task])):
-            if env_name not in sizes:
-                continue
-            chosen = demo_lib.resolve_demos(TrainConfig(env=env_name), *sizes[env_name])
-            counts = chosen.source_counts()
-            np.testing.assert_array_equal(counts, demo_lib.DEFAULT_MIX[task], err_msg=env_name)
-            if tuple(demo_lib.DEFAULT_MIX[task]) == (5, 5, 5, 5):
-                assert counts[0] * 4 == counts.sum()  # 1/4 of the trajectories from Source 1
-            assert chosen.mean_return() < chosen.source_returns()[0]
+    shipped = {os.path.basename(p)[: -len("_pool.npz")]
+               for p in glob.glob(os.path.join(demo_lib.DATA_DIR, "*_pool.npz"))}
+    for env_name, size in dict(EXPECTED_SIZES, maze=(2, 2)).items():
+        task = demo_lib.pool_name(env_name)  # a sparse env learns from its dense task's pool
+        if task not in shipped:
+            continue
+        chosen = demo_lib.resolve_demos(TrainConfig(env=env_name), *size)
+        counts = chosen.source_counts()
+        np.testing.assert_array_equal(counts, demo_lib.DEFAULT_MIX[task], err_msg=env_name)
+        if tuple(demo_lib.DEFAULT_MIX[task]) == (5, 5, 5, 5):
+            assert counts[0] * 4 == counts.sum()  # 1/4 of the trajectories from Source 1
+        assert chosen.mean_return() < chosen.source_returns()[0]
 
 
 def test_demo_mix_gives_the_counts_it_promises(pool):
