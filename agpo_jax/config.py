@@ -65,7 +65,8 @@ class TrainConfig:
     policy_hidden: Tuple[int, ...] = (64, 64)
     value_hidden: Tuple[int, ...] = (64, 64)
     normalize_observations: bool = True
-    max_grad_norm: float = 1.0
+    max_grad_norm: float = 1.0  # global-norm gradient clipping; 0 turns it off (Brax's default)
+    adam_eps: float = 1e-5  # Adam's epsilon; optax.adam's default, 1e-8, is what Brax uses
     # Traced coefficients (see HParams).
     learning_rate: float = 3e-4
     discounting: float = 0.99
@@ -140,7 +141,10 @@ class TrainConfig:
         if self.total_steps < self.steps_per_update:
             fail("total_steps", f"{self.total_steps} is fewer than one update "
                  f"({self.steps_per_update} env steps)", "Raise total_steps or shrink the batch.")
-        for name in ("learning_rate", "clip_epsilon", "reward_scaling", "max_grad_norm",
+        if not self.max_grad_norm >= 0:
+            fail("max_grad_norm", f"must be >= 0, got {self.max_grad_norm!r}",
+                 "Use 0 to turn clipping off, or a positive norm.")
+        for name in ("learning_rate", "clip_epsilon", "reward_scaling", "adam_eps",
                      "disc_learning_rate", "rnd_learning_rate", "bc_learning_rate"):
             if not getattr(self, name) > 0:
                 fail(name, f"must be > 0, got {getattr(self, name)!r}", "Use a positive value.")

@@ -11,13 +11,14 @@ from typing import Any, Dict
 # Brax's PPO settings for halfcheetah (the training notebook's; the reference run in
 # ../shared/DEVICE.md used exactly these): 2048 envs, batch 512, unroll 20,
 # 32 minibatches, 8 epochs, discount 0.95, lr 3e-4, entropy 1e-3, obs normalisation,
-# Brax's default networks (policy 4 x 32, value 5 x 256).
+# Brax's default networks (policy 4 x 32, value 5 x 256), and Brax's optimiser: optax.adam
+# (eps 1e-8) with no gradient clipping (brax.training.agents.ppo.train's max_grad_norm=None).
 _BRAX_HALFCHEETAH = dict(
     num_envs=2048, batch_size=512, unroll_length=20, num_minibatches=32, update_epochs=8,
     discounting=0.95, learning_rate=3e-4, entropy_cost=1e-3, reward_scaling=1.0,
     normalize_observations=True, policy_hidden=(32, 32, 32, 32), value_hidden=(256,) * 5,
     episode_length=1000, num_evals=20, num_eval_envs=128, total_steps=20_000_000,
-    clip_epsilon=0.3, max_grad_norm=1.0, gae_lambda=0.95, value_cost=0.5,
+    clip_epsilon=0.3, max_grad_norm=0.0, adam_eps=1e-8, gae_lambda=0.95, value_cost=0.5,
     n_trees=100, sample_size=256, buffer_size=65_536, buffer_insert=8_192, refit_every=5,
     bonus_scale=0.1, disc_batch=1024, rnd_batch=1024,
 )
@@ -50,12 +51,13 @@ PRESETS: Dict[str, Dict[str, Any]] = {
 # MuJoCo Playground's tuned Brax PPO config for DM Control
 # (mujoco_playground/config/dm_control_suite_params.py, brax_ppo_config): unroll 30,
 # 32 minibatches, 16 epochs, discount 0.995 (0.95 for FingerSpin), lr 1e-3, entropy 1e-2,
-# reward scaling 10, 2048 envs, batch 1024.
+# reward scaling 10, 2048 envs, batch 1024; Brax's optimiser as above (it sets no max_grad_norm).
 _PLAYGROUND_DMC = dict(
     num_envs=2048, batch_size=1024, unroll_length=30, num_minibatches=32, update_epochs=16,
     discounting=0.995, learning_rate=1e-3, entropy_cost=1e-2, reward_scaling=10.0,
     normalize_observations=True, policy_hidden=(32, 32, 32, 32), value_hidden=(256,) * 5,
     num_evals=10, num_eval_envs=128, total_steps=20_000_000, clip_epsilon=0.3,
+    max_grad_norm=0.0, adam_eps=1e-8,
     n_trees=100, sample_size=256, buffer_size=65_536, buffer_insert=8_192, refit_every=5,
     bonus_scale=0.1, disc_batch=1024, rnd_batch=1024,
 )

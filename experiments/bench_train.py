@@ -123,7 +123,13 @@ def row_ours(env_name, steps, tiny, method, detector="iforest", seeds=1):
     state, metrics = compiled(state, hparams)
     jax.block_until_ready(metrics)
     elapsed = time.time() - t
-    return {"steps_per_s": seeds * config.steps_per_eval / elapsed, "compile_s": compile_time,
+    # The chunk ends with one eval; Brax's training/sps leaves its evals out, so time the
+    # eval alone too and report the training rate without it.
+    evaluate = jax.jit(jax.vmap(trainer.pieces["evaluate"]))
+    eval_s = _best_time(lambda: evaluate(state), repeats=1)
+    steps = seeds * config.steps_per_eval
+    return {"steps_per_s": steps / elapsed, "compile_s": compile_time,
+            "train_steps_per_s": steps / max(elapsed - eval_s, 1e-9), "eval_s": eval_s,
             "envs": config.num_envs, "seeds": seeds, "wall_s": elapsed,
             "env_steps_per_seed": config.steps_per_eval,
             "eval_return": float(metrics["eval/task_return"].mean()), "demos": demo_note}
@@ -200,7 +206,8 @@ def row_brax(env_name, steps, tiny):
     sps = float(last.get("training/sps", 0.0))
     first_epoch = times[1][1] - times[0][1]
     second_epoch = times[2][1] - times[1][1]
-    return {"steps_per_s": sps, "compile_s": max(first_epoch - second_epoch, 0.0) + (times[0][1] - t0),
+    return {"steps_per_s": sps, "train_steps_per_s": sps,
+            "compile_s": max(first_epoch - second_epoch, 0.0) + (times[0][1] - t0),
             "envs": config.num_envs, "seeds": 1, "eval_return": float(last.get("eval/episode_reward", 0))}
 
 
@@ -227,18 +234,22 @@ def markdown(results, args, device):
     lines = [f"# bench_train: {args.env}, {args.steps:,} env steps per seed{changes}", "",
              f"- device: {device}", f"- date: {datetime.date.today().isoformat()}",
              f"- commit: {revision}", f"- command: `python experiments/bench_train.py {' '.join(sys.argv[1:])}`",
-             "", "| row | envs x seeds | env steps/s | compile s | peak mem MB | notes |",
-             "|---|---:|---:|---:|---:|---|"]
+             "", "env steps/s counts the chunk's one eval; training steps/s leaves it out, as Brax's "
+             "training/sps does.", "",
+             "| row | envs x seeds | env steps/s | training steps/s | compile s | peak mem MB | notes |",
+             "|---|---:|---:|---:|---:|---:|---|"]
     for name, r in results.items():
         if "error" in r:
-            lines.append(f"| {name} | | | | | failed: {r['error'][:120]} |")
+            lines.append(f"| {name} | | | | | | failed: {r['error'][:120]} |")
             continue
         note = f"eval return {r['eval_return']:.1f}" if "eval_return" in r else ""
         if "pieces_ms" in r:
             note = "ms per update: " + ", ".join(
                 f"{k} {v:g} ({100 * r['pieces_share'][k]:.0f}%)" for k, v in r["pieces_ms"].items())
         note = "; ".join(x for x in (note, r.get("demos", "")) if x)
+        train_sps = r.get("train_steps_per_s")
         lines.append(f"| {name} | {r['envs']} x {r['seeds']} | {r['steps_per_s']:,.0f} | "
+                     f"{'-' if train_sps is None else format(train_sps, ',.0f')} | "
                      f"{'-' if r['compile_s'] is None else format(r['compile_s'], '.1f')} | "
                      f"{r['peak_mem_mb']:,.0f} | {note} |")
     return "\n".join(lines) + "\n"

@@ -108,6 +108,8 @@ def test_log_prob_matches_change_of_variables():
     (dict(method="sac"), "unknown method"),
     (dict(discounting=1.5), "must lie in \\[0, 1\\]"),
     (dict(demo_mix="a,b"), "demo_mix"),
+    (dict(max_grad_norm=-1.0), "max_grad_norm"),
+    (dict(adam_eps=0.0), "adam_eps"),
 ])
 def test_bad_config_is_named(overrides, message):
     with pytest.raises(ValueError, match=message):
@@ -125,3 +127,20 @@ def test_solver_settings_are_checked_and_reach_the_brax_model():
     env = envs.make(config.env, **config.env_overrides())
     assert (env.brax_env.sys.opt.iterations, env.brax_env.sys.opt.ls_iterations) == (1, 4)
     assert envs.make("halfcheetah").brax_env.sys.opt.iterations == 4  # the model's own
+
+
+def test_gradient_clipping_is_optional_and_brax_presets_turn_it_off():
+    # Brax's PPO (and Playground's DM Control config) use optax.adam with no clipping.
+    for env in ("halfcheetah", "hopper", "reacher", "cartpole_swingup", "finger_spin"):
+        assert (preset(env)["max_grad_norm"], preset(env)["adam_eps"]) == (0.0, 1e-8), env
+    key = jax.random.PRNGKey(0)
+    runs = {}
+    for norm in (0.0, 1e-3):
+        config = small_config(env="maze", max_grad_norm=norm)
+        _, metrics = jax.jit(make_train(config, envs.make("maze")).train)(key, config.hparams())
+        runs[norm] = metrics
+    # The pre-clipping norms are reported; a clip far below them changes the run.
+    assert float(runs[0.0]["train/grad_norm_value"][0]) > 1e-3
+    assert np.all(np.isfinite(np.asarray(runs[1e-3]["train/grad_norm_policy"])))
+    assert not np.allclose(np.asarray(runs[0.0]["train/value_loss"]),
+                           np.asarray(runs[1e-3]["train/value_loss"]))

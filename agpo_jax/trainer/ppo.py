@@ -103,8 +103,9 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
     obs_size, action_size = env.observation_size, env.action_size
     policy_net = networks.make_policy_network(obs_size, action_size, config.policy_hidden)
     value_net = networks.make_value_network(obs_size, config.value_hidden)
-    optimizer = optax.chain(optax.clip_by_global_norm(config.max_grad_norm),
-                            optax.scale_by_adam(eps=1e-5))
+    adam = optax.scale_by_adam(eps=config.adam_eps)
+    optimizer = (optax.chain(optax.clip_by_global_norm(config.max_grad_norm), adam)
+                 if config.max_grad_norm > 0 else adam)
     num_envs, unroll, unrolls = config.num_envs, config.unroll_length, config.unrolls_per_update
     make_policy = make_policy_fn(policy_net.apply, config.normalize_observations)
 
@@ -165,6 +166,8 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         batch, advantages, targets = minibatch
         grads, metrics = jax.grad(_loss, has_aux=True)(params, obs_stats, batch, advantages,
                                                         targets, hparams)
+        metrics["train/grad_norm_policy"] = optax.global_norm(grads["policy"])
+        metrics["train/grad_norm_value"] = optax.global_norm(grads["value"])
         updates, opt_state = optimizer.update(grads, opt_state, params)
         updates = jax.tree.map(lambda u: -hparams.learning_rate * u, updates)
         return (optax.apply_updates(params, updates), opt_state), metrics
