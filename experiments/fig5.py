@@ -10,6 +10,15 @@ skipped, so the grid fills over many sessions.
     python experiments/fig5.py --list                       # what is done, what is left
     python experiments/fig5.py --plot                       # PNG per task, mean ± std over seeds
 
+A cell too long for one device call (10 minutes) runs in several: with `--time-budget`
+it stops before an eval that would not fit, keeping its progress (the train state
+without the env states, experiments/progress.py) in `--progress DIR`, and the same
+command resumes from there. On the device, point `--progress` under $OUT and carry the
+folder back into the next call:
+
+    cp -r .carry/fig5/cell $OUT/cell 2>/dev/null; python experiments/fig5.py --task halfcheetah \
+        --method ppo --time-budget 540 --progress $OUT/cell     # then copy $OUT/cell to .carry/fig5/
+
 The same harness runs the robustness study and the beta sweep, each in its own folder:
 
     python experiments/fig5.py --task halfcheetah --method pofd --demo-mix demo3   # Table 3 -> table3/
@@ -23,6 +32,7 @@ import argparse
 import datetime
 import json
 import os
+import shutil
 import sys
 import time
 
@@ -31,7 +41,8 @@ from provenance import commit
 TASKS = ("halfcheetah", "hopper", "reacher", "swimmer", "walker2d", "halfcheetah_sparse",
          "walker2d_sparse", "cartpole_swingup_sparse", "finger_spin")
 METHODS = ("ppo", "ppo_bc", "pofd", "rnd", "agpo-iforest", "agpo-ocsvm")
-RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results", "fig5")
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RESULTS = os.path.join(ROOT, "experiments", "results", "fig5")
 
 
 def cell_path(task: str, method: str, results: str = RESULTS, demo_mix: str = "",
@@ -49,16 +60,30 @@ def paper_steps(task: str) -> int:
     return 10_000_000 if task == "reacher" else 20_000_000
 
 
-def run_cell(task, method, seeds, steps, overrides, results, betas=None):
-    """One vmapped program: `seeds` seeds, or with `betas`, every beta x `seeds` seeds."""
+def progress_folder(path: str) -> str:
+    """Where a cell's unfinished run is kept between device calls (git-ignored, carried)."""
+    name = os.path.splitext(os.path.basename(path))[0]
+    return os.path.join(ROOT, ".carry", "fig5", os.path.basename(os.path.dirname(path)), name)
+
+
+def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_budget=None,
+             progress_dir=None, t_start=None):
+    """One vmapped program: `seeds` seeds, or with `betas`, every beta x `seeds` seeds.
+
+    It runs eval by eval. With `progress_dir`, it saves its progress after every eval
+    (experiments/progress.py) and resumes from it; with `time_budget` (seconds since
+    `t_start`), it stops before an eval that would not fit, and returns None. The cell's
+    record is written only when all evals are done."""
     import jax
     import jax.numpy as jnp
     import numpy as np
 
+    import progress
     from agpo_jax.config import TrainConfig
     from agpo_jax.methods import build
     from agpo_jax.presets import preset
 
+    t_start = time.time() if t_start is None else t_start
     name, _, detector = method.partition("-")
     values = dict(preset(task), env=task, method=name, total_steps=steps, **overrides)
     if detector:
@@ -75,22 +100,47 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None):
     else:
         in_axes = (0, None)
     t0 = time.time()
-    train = jax.jit(jax.vmap(trainer.train, in_axes=in_axes)).lower(keys, hparams).compile()
+    state = jax.jit(jax.vmap(trainer.init, in_axes=in_axes))(keys, hparams)
+    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=in_axes)).lower(state, hparams).compile()
     compile_s = time.time() - t0
-    t0 = time.time()
-    _, metrics = train(keys, hparams)
-    metrics = jax.device_get(metrics)
-    train_s = time.time() - t0
+    meta = dict(rows=[], compile_s=0.0, train_s=0.0, calls=0)
+    if progress.exists(progress_dir):
+        state, _, meta = progress.load(progress_dir, state)
+        print(f"resumed {progress_dir} at eval {len(meta['rows'])} of {config.num_evals}")
+    meta["calls"] += 1
+    meta["compile_s"] += compile_s
+    last_chunk_s = 0.0
+    while len(meta["rows"]) < config.num_evals:
+        if time_budget and last_chunk_s and \
+                time.time() - t_start + 1.5 * last_chunk_s > time_budget:
+            print(f"stopping after eval {len(meta['rows'])} of {config.num_evals}: the time budget "
+                  f"of {time_budget:.0f} s is near; run the same command again (carrying "
+                  f"{progress_dir}) to go on")
+            return None
+        t = time.time()
+        state, metrics = chunk(state, hparams)
+        metrics = jax.device_get(metrics)
+        last_chunk_s = time.time() - t
+        meta["train_s"] += last_chunk_s
+        meta["rows"].append(dict(
+            step=int(np.asarray(metrics["env_steps"])[0]),
+            task_return=np.asarray(metrics["eval/task_return"]).tolist(),
+            episode_return=np.asarray(metrics["eval/episode_return"]).tolist()))
+        if progress_dir:
+            progress.save(progress_dir, state, meta)
+        print(f"eval {len(meta['rows'])}/{config.num_evals}: step {meta['rows'][-1]['step']:,}, "
+              f"mean return {np.mean(meta['rows'][-1]['task_return']):.1f} ({last_chunk_s:.1f} s)",
+              flush=True)
+    rows = meta["rows"]
+    final = np.asarray(rows[-1]["task_return"])
     record = {
-        "task": task, "method": method, "seeds": seeds, "env_steps_per_seed": int(
-            np.asarray(metrics["env_steps"])[0, -1]),
-        "steps": np.asarray(metrics["env_steps"])[0].tolist(),
-        "task_return": np.asarray(metrics["eval/task_return"]).T.tolist(),  # [evals][seeds]
-        "episode_return": np.asarray(metrics["eval/episode_return"]).T.tolist(),
-        "final_mean": float(np.mean(metrics["eval/task_return"][:, -1])),
-        "final_std": float(np.std(metrics["eval/task_return"][:, -1])),
-        "compile_s": compile_s, "train_s": train_s,
-        "gpu_minutes": (compile_s + train_s) / 60.0,
+        "task": task, "method": method, "seeds": seeds, "env_steps_per_seed": rows[-1]["step"],
+        "steps": [r["step"] for r in rows],
+        "task_return": [r["task_return"] for r in rows],  # [evals][programs]
+        "episode_return": [r["episode_return"] for r in rows],
+        "final_mean": float(final.mean()), "final_std": float(final.std()),
+        "compile_s": meta["compile_s"], "train_s": meta["train_s"], "device_calls": meta["calls"],
+        "gpu_minutes": (meta["compile_s"] + meta["train_s"]) / 60.0,
         "device": str(jax.devices()[0].device_kind),
         "date": datetime.date.today().isoformat(),
         "command": "python experiments/fig5.py " + " ".join(sys.argv[1:]),
@@ -99,7 +149,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None):
     }
     if betas:
         record["beta"] = np.repeat(np.asarray(betas), seeds).tolist()  # per program
-        finals = np.asarray(metrics["eval/task_return"])[:, -1].reshape(len(betas), seeds)
+        finals = final.reshape(len(betas), seeds)
         record["final_by_beta"] = {str(b): dict(mean=float(f.mean()), std=float(f.std()))
                                    for b, f in zip(betas, finals)}
     path = cell_path(task, method, results, config.demo_mix, ",".join(map(str, betas or [])))
@@ -107,6 +157,8 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None):
     with open(path + ".tmp", "w") as f:
         json.dump(record, f, indent=1)
     os.replace(path + ".tmp", path)
+    if progress_dir:
+        shutil.rmtree(progress_dir, ignore_errors=True)
     return record
 
 
@@ -154,9 +206,15 @@ def main(argv=None):
     parser.add_argument("--demo-mix", default="", help="a demo composition, e.g. demo3 (Table 3)")
     parser.add_argument("--beta-sweep", default="", help="comma-separated betas, one program")
     parser.add_argument("--results", default=RESULTS)
+    parser.add_argument("--time-budget", type=float, default=None,
+                        help="seconds for this call; stops before an eval that would not fit")
+    parser.add_argument("--progress", default=None, metavar="DIR",
+                        help="folder for the unfinished run (default .carry/fig5/...; 'none' "
+                             "keeps nothing)")
     parser.add_argument("--list", action="store_true")
     parser.add_argument("--plot", action="store_true")
     args = parser.parse_args(argv)
+    t_start = time.time()
     if args.list:
         for task in TASKS:
             done = [m for m in METHODS if os.path.exists(cell_path(task, m, args.results))]
@@ -181,7 +239,11 @@ def main(argv=None):
         overrides["demo_mix"] = args.demo_mix
     betas = [float(b) for b in args.beta_sweep.split(",")] if args.beta_sweep else None
     steps = args.steps or paper_steps(args.task)
-    record = run_cell(args.task, args.method, args.seeds, steps, overrides, args.results, betas)
+    folder = None if args.progress == "none" else (args.progress or progress_folder(path))
+    record = run_cell(args.task, args.method, args.seeds, steps, overrides, args.results, betas,
+                      args.time_budget, folder, t_start)
+    if record is None:
+        return None
     print(f"{args.task} {args.method}: final {record['final_mean']:.1f} ± {record['final_std']:.1f} "
           f"({args.seeds} seeds, {record['env_steps_per_seed']:,} steps, "
           f"{record['gpu_minutes']:.2f} device-minutes on {record['device']})")

@@ -20,10 +20,10 @@ For one dense task it:
   5. reloads each source from the written file, rolls out fresh episodes and compares
      their mean return with the recorded one (the reload check).
 
-Training writes `<task>_progress.npz` after every eval. With `--time-budget` and
-`--train-only`, a call that runs out of time stops there, and the next call with the
-same `--out` (the progress file carried back) goes on from it, so a long run can span
-several device calls.
+Training writes the folder `<task>_progress` after every eval (experiments/progress.py).
+With `--time-budget` and `--train-only`, a call that runs out of time stops there, and
+the next call with the same `--out` (the folder carried back) goes on from it, so a long
+run can span several device calls.
 
     python experiments/make_demos.py --task halfcheetah --out /tmp/demos   # on the device
     python experiments/make_demos.py --tiny --out /tmp/demos               # CPU smoke (maze)
@@ -68,45 +68,14 @@ def choose_sources(eval_returns: np.ndarray, fractions=FRACTIONS):
     return [(e, s) for _, e, s in chosen]
 
 
-_CARRIED = ("params", "opt_state", "obs_stats", "key", "update_step", "env_steps")
-
-
-def _save_progress(path, state, snapshots, rows, compile_s, train_s):
-    """Everything but the env states (too big to carry between device calls), atomically."""
-    import jax
-    arrays = {f"state{i}": np.asarray(x) for i, x in
-              enumerate(jax.tree.leaves([getattr(state, f) for f in _CARRIED]))}
-    for e, snap in enumerate(snapshots):
-        for i, x in enumerate(jax.tree.leaves(snap)):
-            arrays[f"snap{e}_{i}"] = np.asarray(x)
-    arrays["meta"] = np.array(json.dumps(dict(rows=rows, compile_s=compile_s, train_s=train_s,
-                                              evals=len(snapshots))))
-    np.savez(path + ".tmp.npz", **arrays)
-    os.replace(path + ".tmp.npz", path)
-
-
-def _load_progress(path, state, snapshot_template):
-    import jax
-    with np.load(path, allow_pickle=False) as data:
-        meta = json.loads(str(data["meta"]))
-        carried = [getattr(state, f) for f in _CARRIED]
-        leaves, treedef = jax.tree.flatten(carried)
-        restored = jax.tree.unflatten(treedef, [jax.numpy.asarray(data[f"state{i}"])
-                                                for i in range(len(leaves))])
-        snap_leaves, snap_def = jax.tree.flatten(snapshot_template)
-        snapshots = [jax.tree.unflatten(snap_def, [data[f"snap{e}_{i}"] for i in range(len(snap_leaves))])
-                     for e in range(meta["evals"])]
-    state = state.replace(**dict(zip(_CARRIED, restored)))
-    return state, snapshots, meta
-
-
 def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path):
     """PPO with `seeds` vmapped seeds; keeps host copies of each eval's policies.
 
-    After every eval it writes `progress_path` (all but the env states). A later call
-    resumes from it with freshly reset envs: for PPO that is one more episode boundary,
-    so a run split over device calls is a valid run, though not bit-equal to an unsplit one."""
+    After every eval it writes the folder `progress_path` (all but the env states; see
+    experiments/progress.py). A later call resumes from it with freshly reset envs."""
     import jax
+
+    import progress
 
     from agpo_jax.methods import build
 
@@ -120,9 +89,12 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
     jax.block_until_ready(state)
     compile_s = time.time() - t0
     snapshots, rows, train_s, last_chunk_s, resumed = [], [], 0.0, 0.0, False
-    if os.path.exists(progress_path):
-        state, snapshots, meta = _load_progress(progress_path, state,
-                                                (state.params["policy"], state.obs_stats))
+    if progress.exists(progress_path):
+        template = (state.params["policy"], state.obs_stats)
+        saved = progress.read_meta(progress_path)
+        state, extras, meta = progress.load(progress_path, state,
+                                            {"snapshots": [template] * saved["evals"]})
+        snapshots = extras["snapshots"]
         rows, train_s, resumed = meta["rows"], meta["train_s"], True
         compile_s = meta["compile_s"]  # the first call's; this call's is logged
         log(f"resumed from {progress_path} at eval {len(rows)} ({rows[-1][0]:,} steps per seed); "
@@ -141,7 +113,9 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
         steps = int(np.asarray(metrics["env_steps"])[0])
         snapshots.append(jax.device_get((state.params["policy"], state.obs_stats)))
         rows.append([steps, round(train_s, 2)] + [round(float(r), 3) for r in returns])
-        _save_progress(progress_path, state, snapshots, rows, compile_s, train_s)
+        progress.save(progress_path, state,
+                      dict(rows=rows, compile_s=compile_s, train_s=train_s, evals=len(snapshots)),
+                      {"snapshots": snapshots})
         log(f"step {steps:>11,}  {seeds * steps / max(train_s, 1e-9):>10,.0f} steps/s  "
             f"eval {' '.join(f'{r:9.1f}' for r in returns)}  mean {returns.mean():9.1f}")
     done = len(rows) == config.num_evals
@@ -203,12 +177,12 @@ def main(argv=None):
     device = str(jax.devices()[0].device_kind)
     log(f"make_demos {task} on {device}, {datetime.date.today().isoformat()}, commit {commit()}")
     env = envs.make(task, **config.env_overrides())
-    snapshots, rows, compile_s, train_s, progress = train_snapshots(
+    snapshots, rows, compile_s, train_s, status = train_snapshots(
         config, env, args.seeds, log, args.time_budget, t_start,
-        os.path.join(args.out, f"{task}_progress.npz"))
-    if not progress["complete"] and args.train_only:
+        os.path.join(args.out, f"{task}_progress"))
+    if not status["complete"] and args.train_only:
         log(f"training stopped at eval {len(rows)} of {config.num_evals}; run again with the same "
-            f"--out (carrying {task}_progress.npz) to go on")
+            f"--out (carrying the folder {task}_progress) to go on")
         return None
     with open(os.path.join(args.out, f"{task}_train.csv"), "w", newline="") as f:
         writer = csv.writer(f)
@@ -306,7 +280,7 @@ def main(argv=None):
     summary = dict(task=task, device=device, date=header["date"], commit=header["commit"],
                    command=made_by, config=config.to_dict(),
                    seeds=args.seeds, compile_s=compile_s, train_s=train_s,
-                   resumed=progress["resumed"], training_complete=progress["complete"],
+                   resumed=status["resumed"], training_complete=status["complete"],
                    env_steps_per_s=args.seeds * rows[-1][0] / max(train_s, 1e-9),
                    final_eval_returns=list(rows[-1][2:]), sources=header_sources,
                    rescore_episodes=args.rescore_episodes,

@@ -121,7 +121,7 @@ def test_fig5_beta_sweep_and_demo_mix_cells(tmp_path):
     import fig5
     results = tmp_path / "fig5"
     base = ["--task", "maze", "--method", "agpo-iforest", "--seeds", "2", "--steps", "320",
-            "--results", str(results)] + TINY
+            "--results", str(results), "--progress", str(tmp_path / "progress")] + TINY
     record = fig5.main(base + ["--beta-sweep", "0,0.5"])
     assert record["beta"] == [0.0, 0.0, 0.5, 0.5] and len(record["task_return"][0]) == 4  # [evals][programs]
     assert set(record["final_by_beta"]) == {"0.0", "0.5"}
@@ -137,9 +137,57 @@ def test_make_demos_resumes_training_across_calls(tmp_path):
             "--check-episodes", "2", "--train-only"]
     # A budget that ends training after the first eval: the call stops, keeping its progress.
     assert make_demos.main(argv + ["--time-budget", "1e-3"]) is None
-    assert (tmp_path / "maze_progress.npz").exists()
+    assert (tmp_path / "maze_progress" / "index.json").exists()
     summary = make_demos.main(argv)
     assert summary["resumed"] and summary["training_complete"]
     with open(tmp_path / "maze_train.csv") as f:
         steps = [int(line.split(",")[0]) for line in f.read().splitlines()[1:]]
     assert len(steps) == 4 and steps == sorted(steps) and len(set(steps)) == 4
+
+
+def test_fig5_cell_resumes_across_calls(tmp_path):
+    import fig5
+    argv = ["--task", "maze", "--method", "agpo-iforest", "--seeds", "2", "--steps", "640",
+            "--results", str(tmp_path / "fig5"), "--progress", str(tmp_path / "cell")] + TINY
+    argv += ["--set", "num_evals=3"]
+    # A budget that ends the call after its first eval: no record yet, the progress kept.
+    assert fig5.main(argv + ["--time-budget", "1e-3"]) is None
+    assert (tmp_path / "cell" / "index.json").exists()
+    assert not (tmp_path / "fig5" / "maze__agpo-iforest.json").exists()
+    record = fig5.main(argv)
+    assert record["device_calls"] == 2 and len(record["steps"]) == 3
+    assert record["steps"] == sorted(set(record["steps"]))
+    assert not (tmp_path / "cell").exists()  # the finished cell leaves no progress behind
+
+
+def test_progress_round_trip_keeps_all_but_the_env_states(tmp_path, monkeypatch):
+    import jax
+    import numpy as np
+    import progress
+    from agpo_jax.config import TrainConfig
+    from agpo_jax.methods import build
+
+    config = TrainConfig(env="maze", method="agpo", total_steps=640, num_envs=8, batch_size=8,
+                         num_minibatches=2, unroll_length=5, update_epochs=1, num_evals=2,
+                         num_eval_envs=2, n_trees=5, buffer_size=64, buffer_insert=16,
+                         policy_hidden=(8,), value_hidden=(8,))
+    trainer = build(config)
+    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    state, _ = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)))(init(keys, config.hparams()),
+                                                                    config.hparams())
+    monkeypatch.setattr(progress, "PART_BYTES", 2048)  # force several parts and split arrays
+    progress.save(str(tmp_path / "p"), state, {"rows": [1, 2]}, {"extra": [np.arange(3.0)]})
+    assert len(list((tmp_path / "p").glob("part*.npz"))) > 2
+    fresh = init(jax.random.split(jax.random.PRNGKey(1), 2), config.hparams())
+    restored, extras, meta = progress.load(str(tmp_path / "p"), fresh, {"extra": [np.zeros(3)]})
+    assert meta == {"rows": [1, 2]}
+    np.testing.assert_array_equal(extras["extra"][0], np.arange(3.0))
+    for name in ("params", "opt_state", "obs_stats", "bonus_state", "key", "update_step"):
+        for a, b in zip(jax.tree.leaves(getattr(restored, name)), jax.tree.leaves(getattr(state, name))):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    for a, b in zip(jax.tree.leaves(restored.env_state), jax.tree.leaves(fresh.env_state)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # envs: the fresh ones
+    with pytest.raises(ValueError, match="resume with the same settings"):
+        progress.load(str(tmp_path / "p"), init(jax.random.split(jax.random.PRNGKey(1), 3),
+                                                 config.hparams()))

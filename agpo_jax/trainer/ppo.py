@@ -72,6 +72,11 @@ class Trainer(NamedTuple):
     pieces: Dict[str, Callable]
 
 
+def _norm(tree) -> jax.Array:
+    """The global L2 norm of a pytree (what optax.clip_by_global_norm clips)."""
+    return jnp.sqrt(sum(jnp.sum(jnp.square(x)) for x in jax.tree.leaves(tree)))
+
+
 def make_policy_fn(policy_apply, normalize_observations: bool):
     """make_inference_fn in Brax's sense: (params, obs_stats) -> obs -> deterministic action."""
 
@@ -166,8 +171,8 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         batch, advantages, targets = minibatch
         grads, metrics = jax.grad(_loss, has_aux=True)(params, obs_stats, batch, advantages,
                                                         targets, hparams)
-        metrics["train/grad_norm_policy"] = optax.global_norm(grads["policy"])
-        metrics["train/grad_norm_value"] = optax.global_norm(grads["value"])
+        metrics["train/grad_norm_policy"] = _norm(grads["policy"])
+        metrics["train/grad_norm_value"] = _norm(grads["value"])
         updates, opt_state = optimizer.update(grads, opt_state, params)
         updates = jax.tree.map(lambda u: -hparams.learning_rate * u, updates)
         return (optax.apply_updates(params, updates), opt_state), metrics
