@@ -127,7 +127,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
             task_return=np.asarray(metrics["eval/task_return"]).tolist(),
             episode_return=np.asarray(metrics["eval/episode_return"]).tolist()))
         if progress_dir:
-            progress.save(progress_dir, state, meta)
+            progress.save(progress_dir, state, meta, compact=True)
         print(f"eval {len(meta['rows'])}/{config.num_evals}: step {meta['rows'][-1]['step']:,}, "
               f"mean return {np.mean(meta['rows'][-1]['task_return']):.1f} ({last_chunk_s:.1f} s)",
               flush=True)

@@ -28,6 +28,7 @@ import numpy as np
 
 SKIPPED = ("env_state", "episode_return")  # reset on resume
 PART_BYTES = 15 * 2**20  # under the device's 16 MiB per returned file
+COMPACT_OVER = 2**20  # elements; see save(compact=True)
 INDEX = "index.json"
 
 
@@ -45,9 +46,14 @@ def _carried(state) -> Dict[str, Any]:
             if name not in SKIPPED}
 
 
-def save(folder: str, state, meta: dict, extras: Optional[Dict[str, Any]] = None) -> None:
+def save(folder: str, state, meta: dict, extras: Optional[Dict[str, Any]] = None,
+         compact: bool = False) -> None:
     """Saves `state` (a TrainState, possibly vmapped) without its env states, the JSON-able
-    `meta`, and `extras` (name -> pytree, e.g. policy snapshots)."""
+    `meta`, and `extras` (name -> pytree, e.g. policy snapshots).
+
+    With `compact`, the bonus state's large float32 arrays (AGPO's replay of next-states:
+    22 MB for 5 halfcheetah seeds) are stored as float16 and come back rounded to about 3
+    significant digits; they only feed the next refit of A_q. Everything else is exact."""
     import jax
 
     trees = {"state": _carried(state), **(extras or {})}
@@ -63,11 +69,17 @@ def save(folder: str, state, meta: dict, extras: Optional[Dict[str, Any]] = None
             count += 1
         part, part_bytes = {}, 0
 
+    def stored(name, key_path, array):
+        if (compact and name == "state" and key_path and getattr(key_path[0], "key", None)
+                == "bonus_state" and array.dtype == np.float32 and array.size > COMPACT_OVER):
+            return array.astype(np.float16)
+        return array
+
     for name, tree in trees.items():
         entries = []
-        for i, leaf in enumerate(jax.tree.leaves(tree)):
+        for i, (key_path, leaf) in enumerate(jax.tree_util.tree_flatten_with_path(tree)[0]):
             array = np.asarray(leaf)
-            flat = array.reshape(-1)
+            flat = stored(name, key_path, array).reshape(-1)
             pieces = max(1, -(-flat.nbytes // PART_BYTES))
             keys = []
             for p, piece in enumerate(np.array_split(flat, pieces)):

@@ -147,13 +147,13 @@ def test_make_demos_resumes_training_across_calls(tmp_path):
 
 def test_fig5_cell_resumes_across_calls(tmp_path):
     import fig5
-    argv = ["--task", "maze", "--method", "agpo-iforest", "--seeds", "2", "--steps", "640",
+    argv = ["--task", "maze", "--method", "ppo", "--seeds", "2", "--steps", "640",
             "--results", str(tmp_path / "fig5"), "--progress", str(tmp_path / "cell")] + TINY
     argv += ["--set", "num_evals=3"]
     # A budget that ends the call after its first eval: no record yet, the progress kept.
     assert fig5.main(argv + ["--time-budget", "1e-3"]) is None
     assert (tmp_path / "cell" / "index.json").exists()
-    assert not (tmp_path / "fig5" / "maze__agpo-iforest.json").exists()
+    assert not (tmp_path / "fig5" / "maze__ppo.json").exists()
     record = fig5.main(argv)
     assert record["device_calls"] == 2 and len(record["steps"]) == 3
     assert record["steps"] == sorted(set(record["steps"]))
@@ -173,9 +173,7 @@ def test_progress_round_trip_keeps_all_but_the_env_states(tmp_path, monkeypatch)
                          policy_hidden=(8,), value_hidden=(8,))
     trainer = build(config)
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
-    keys = jax.random.split(jax.random.PRNGKey(0), 2)
-    state, _ = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)))(init(keys, config.hparams()),
-                                                                    config.hparams())
+    state = init(jax.random.split(jax.random.PRNGKey(0), 2), config.hparams())  # replay warmed up
     monkeypatch.setattr(progress, "PART_BYTES", 2048)  # force several parts and split arrays
     progress.save(str(tmp_path / "p"), state, {"rows": [1, 2]}, {"extra": [np.arange(3.0)]})
     assert len(list((tmp_path / "p").glob("part*.npz"))) > 2
@@ -191,3 +189,16 @@ def test_progress_round_trip_keeps_all_but_the_env_states(tmp_path, monkeypatch)
     with pytest.raises(ValueError, match="resume with the same settings"):
         progress.load(str(tmp_path / "p"), init(jax.random.split(jax.random.PRNGKey(1), 3),
                                                  config.hparams()))
+    # compact: the bonus state's large float arrays come back rounded, the rest exact.
+    monkeypatch.setattr(progress, "COMPACT_OVER", 100)
+    progress.save(str(tmp_path / "c"), state, {}, compact=True)
+    restored, _, _ = progress.load(str(tmp_path / "c"), fresh)
+    rounded = 0
+    for a, b in zip(jax.tree.leaves(restored.bonus_state), jax.tree.leaves(state.bonus_state)):
+        a, b = np.asarray(a), np.asarray(b)
+        assert a.dtype == b.dtype
+        np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-3)
+        rounded += not np.array_equal(a, b)
+    assert rounded > 0
+    for a, b in zip(jax.tree.leaves(restored.params), jax.tree.leaves(state.params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
