@@ -111,8 +111,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     meta["compile_s"] += compile_s
     last_chunk_s = 0.0
     while len(meta["rows"]) < config.num_evals:
-        if time_budget and last_chunk_s and \
-                time.time() - t_start + 1.5 * last_chunk_s > time_budget:
+        if progress.out_of_time(t_start, last_chunk_s, time_budget):
             print(f"stopping after eval {len(meta['rows'])} of {config.num_evals}: the time budget "
                   f"of {time_budget:.0f} s is near; run the same command again (carrying "
                   f"{progress_dir}) to go on")

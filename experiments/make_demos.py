@@ -102,7 +102,7 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
     log(f"compiled in {time.time() - t0:.1f} s; {config.num_evals} evals of "
         f"{config.steps_per_eval:,} steps per seed, {seeds} seeds x {config.num_envs} envs")
     for index in range(len(rows), config.num_evals):
-        if time_budget and last_chunk_s and time.time() - t_start + 1.5 * last_chunk_s > time_budget:
+        if progress.out_of_time(t_start, last_chunk_s, time_budget):
             log(f"stopping training after {index} evals: the time budget of {time_budget} s is near")
             break
         t = time.time()
