@@ -261,22 +261,9 @@ def main(argv=None):
                            [s["stats"] for s in sources])
 
     # The reload check: each source from the file, fresh episodes, the same program.
-    checks = []
-    for k in range(len(sources)):
-        loaded = policies.load_policy(sources_file, k)
-        key, sub = jax.random.split(key)
-        traj = collect.split_episodes(*collector((loaded.params, loaded.obs_stats), sub))
-        r = traj.returns[:args.check_episodes]
-        recorded = header_sources[k]
-        noise = np.hypot(recorded["std_return"] / np.sqrt(recorded["episodes"]),
-                         r.std() / np.sqrt(len(r)))
-        checks.append(dict(source=k + 1, recorded=recorded["mean_return"],
-                           reloaded=float(r.mean()), reloaded_std=float(r.std()),
-                           episodes=len(r), within_3se=bool(abs(r.mean() - recorded["mean_return"])
-                                                           <= 3 * noise + 1e-6)))
-        log(f"reload Source {k + 1}: {r.mean():9.2f} +- {r.std():7.2f} over {len(r)} fresh "
-            f"episodes vs recorded {recorded['mean_return']:9.2f} "
-            f"({'within' if checks[-1]['within_3se'] else 'OUTSIDE'} 3 standard errors)")
+    checks = policies.reload_check(sources_file, collector, key, args.check_episodes)
+    for check in checks:
+        log(policies.describe_check(check))
     summary = dict(task=task, device=device, date=header["date"], commit=header["commit"],
                    command=made_by, config=config.to_dict(),
                    seeds=args.seeds, compile_s=compile_s, train_s=train_s,

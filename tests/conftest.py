@@ -1,8 +1,17 @@
 """Shared fixtures. GPU tests are marked `gpu` and skipped only where jax sees no GPU."""
 
 import os
+import shutil
+import tempfile
 
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+# One persistent compilation cache per test session, fresh each time (so nothing stale
+# carries over from another checkout). Many tests, and the CLI and script subprocesses
+# they start (which inherit the variable), compile the same small maze programs; on a
+# 2-core CI machine each compile costs 5-10 s, and a hit costs about 1 s.
+_OWN_CACHE = "JAX_COMPILATION_CACHE_DIR" not in os.environ
+if _OWN_CACHE:
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="agpo-jax-cache-")
 
 import jax
 import numpy as np
@@ -14,6 +23,11 @@ def _has_gpu() -> bool:
         return len(jax.devices("gpu")) > 0
     except RuntimeError:
         return False
+
+
+def pytest_sessionfinish(session, exitstatus):
+    if _OWN_CACHE:
+        shutil.rmtree(os.environ["JAX_COMPILATION_CACHE_DIR"], ignore_errors=True)
 
 
 def pytest_collection_modifyitems(config, items):

@@ -202,3 +202,14 @@ def test_progress_round_trip_keeps_all_but_the_env_states(tmp_path, monkeypatch)
     assert rounded > 0
     for a, b in zip(jax.tree.leaves(restored.params), jax.tree.leaves(state.params)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def test_reload_check_reproduces_the_shipped_cartpole_sources(tmp_path):
+    import reload_check
+    record = reload_check.main(["--tasks", "cartpole_swingup", "--episodes", "4", "--out", str(tmp_path)])
+    checks = record["results"][0]["checks"]
+    assert [c["source"] for c in checks] == [1, 2, 3, 4]
+    assert all(c["within_3se"] for c in checks), checks
+    assert (tmp_path / "reload_check.json").exists()
+    with pytest.raises(SystemExit):
+        reload_check.main(["--tasks", "maze"])  # the maze's pool is scripted: no policies ship

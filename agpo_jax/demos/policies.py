@@ -92,3 +92,30 @@ def load_policy(path: str, source: int = 0) -> SourcePolicy:
     params = jax.tree.unflatten(treedef, loaded)
     act = functools.partial(policy_act(header), (params, stats))
     return SourcePolicy(params, stats, act, dict(header["sources"][source]))
+
+
+def reload_check(path: str, collector, key: jax.Array, episodes: int) -> list:
+    """Reloads every source of a policy file and compares fresh returns with the recorded ones.
+
+    `collector` is `collect.make_collector(env, policy_act(header), n, episode_length)` with
+    n >= episodes. A source passes when its fresh mean lies within 3 standard errors of the
+    recorded mean (the two samples' errors combined). Returns one dict per source."""
+    from agpo_jax.demos import collect
+
+    checks = []
+    for k, recorded in enumerate(read_header(path)["sources"]):
+        loaded = load_policy(path, k)
+        key, sub = jax.random.split(key)
+        r = collect.split_episodes(*collector((loaded.params, loaded.obs_stats), sub)).returns[:episodes]
+        noise = np.hypot(recorded["std_return"] / np.sqrt(recorded["episodes"]),
+                         r.std() / np.sqrt(len(r)))
+        checks.append(dict(source=k + 1, recorded=recorded["mean_return"],
+                           reloaded=float(r.mean()), reloaded_std=float(r.std()), episodes=len(r),
+                           within_3se=bool(abs(r.mean() - recorded["mean_return"]) <= 3 * noise + 1e-6)))
+    return checks
+
+
+def describe_check(check: dict) -> str:
+    return (f"reload Source {check['source']}: {check['reloaded']:9.2f} +- {check['reloaded_std']:7.2f} "
+            f"over {check['episodes']} fresh episodes vs recorded {check['recorded']:9.2f} "
+            f"({'within' if check['within_3se'] else 'OUTSIDE'} 3 standard errors)")
