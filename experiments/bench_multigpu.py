@@ -1,4 +1,4 @@
-"""Multi-GPU scaling of bench_train's agpo-iforest configuration (issue 9).
+"""Multi-GPU scaling of bench_train's agpo-iforest configuration (issue 9), or of its ppo.
 
 For each device count N (1, 2, 4, ... up to the local devices) and each layout:
   env    the env batch sharded: N x num_envs envs in one seed, each device steps num_envs;
@@ -26,7 +26,10 @@ import time
 from provenance import commit
 
 
-def measure(env_name, steps, tiny, n_devices, layout):
+METHODS = {"agpo-iforest": dict(method="agpo", detector="iforest"), "ppo": dict(method="ppo")}
+
+
+def measure(env_name, steps, tiny, n_devices, layout, method="agpo-iforest"):
     import jax
 
     from agpo_jax import parallel
@@ -35,7 +38,7 @@ def measure(env_name, steps, tiny, n_devices, layout):
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     from bench_train import _config
 
-    base = _config(env_name, steps, tiny, method="agpo", detector="iforest")
+    base = _config(env_name, steps, tiny, **METHODS[method])
     if layout == "env":
         scale = n_devices
         config = base.replace(num_envs=base.num_envs * scale, batch_size=base.batch_size * scale,
@@ -71,6 +74,7 @@ def main(argv=None):
     parser.add_argument("--devices", default=None, help="device counts, e.g. 1,2,4 (default: 1, 2, 4.. up to all)")
     parser.add_argument("--layouts", default="env,seeds")
     parser.add_argument("--tiny", action="store_true", help="CPU smoke: the maze, a few updates")
+    parser.add_argument("--method", default="agpo-iforest", choices=sorted(METHODS))
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     import jax
@@ -83,14 +87,14 @@ def main(argv=None):
     rows = []
     for layout in args.layouts.split(","):
         for n in counts:
-            row = measure(args.env, args.steps, args.tiny, n, layout)
+            row = measure(args.env, args.steps, args.tiny, n, layout, args.method)
             base = next(r for r in rows + [row] if r["layout"] == layout and r["devices"] == 1) \
                 if 1 in counts else None
             row["efficiency"] = row["steps_per_s"] / (n * base["steps_per_s"]) if base else None
             rows.append(row)
             print(json.dumps(row), flush=True)
     device = str(jax.devices()[0].device_kind)
-    lines = [f"# bench_multigpu: {args.env}, agpo-iforest, {args.steps:,} env steps per seed", "",
+    lines = [f"# bench_multigpu: {args.env}, {args.method}, {args.steps:,} env steps per seed", "",
              f"- devices: {available} x {device}", f"- date: {datetime.date.today().isoformat()}",
              f"- commit: {commit()}",
              f"- command: `python experiments/bench_multigpu.py {' '.join(sys.argv[1:] if argv is None else argv)}`",

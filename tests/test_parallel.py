@@ -109,7 +109,7 @@ def test_bench_multigpu_runs_on_forced_host_devices():
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
     proc = subprocess.run([sys.executable, os.path.join(root, "experiments", "bench_multigpu.py"),
-                           "--tiny", "--devices", "1,2", "--layouts", "seeds"],
+                           "--tiny", "--devices", "1,2", "--layouts", "seeds", "--method", "ppo"],
                           capture_output=True, text=True, timeout=600, env=env, cwd=root)
     assert proc.returncode == 0, proc.stderr[-2000:]
     rows = [json.loads(line) for line in proc.stdout.splitlines() if line.startswith("{")]
