@@ -17,6 +17,13 @@ from agpo_jax.trainer.bc import make_bc_init
 from agpo_jax.trainer.networks import make_policy_network
 
 
+def method_fields(label: str) -> dict:
+    """A method label of the experiment scripts as config fields: "agpo-iforest" ->
+    {"method": "agpo", "detector": "iforest"}, "ppo" -> {"method": "ppo"}."""
+    name, _, detector = label.partition("-")
+    return dict(method=name, detector=detector) if detector else dict(method=name)
+
+
 def build(config: TrainConfig, env: Optional[envs.Env] = None,
           demos: Optional[Demos] = None) -> Trainer:
     """The trainer for `config.method`. Demos are loaded (and checked) only if the method uses them."""

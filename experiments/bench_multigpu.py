@@ -26,19 +26,19 @@ import time
 from provenance import commit
 
 
-METHODS = {"agpo-iforest": dict(method="agpo", detector="iforest"), "ppo": dict(method="ppo")}
+METHODS = ("agpo-iforest", "ppo")  # labels as in fig5 (agpo_jax.methods.method_fields)
 
 
 def measure(env_name, steps, tiny, n_devices, layout, method="agpo-iforest"):
     import jax
 
     from agpo_jax import parallel
-    from agpo_jax.methods import build
+    from agpo_jax.methods import build, method_fields
 
     sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
     from bench_train import _config
 
-    base = _config(env_name, steps, tiny, **METHODS[method])
+    base = _config(env_name, steps, tiny, **method_fields(method))
     if layout == "env":
         scale = n_devices
         config = base.replace(num_envs=base.num_envs * scale, batch_size=base.batch_size * scale,
@@ -74,7 +74,7 @@ def main(argv=None):
     parser.add_argument("--devices", default=None, help="device counts, e.g. 1,2,4 (default: 1, 2, 4.. up to all)")
     parser.add_argument("--layouts", default="env,seeds")
     parser.add_argument("--tiny", action="store_true", help="CPU smoke: the maze, a few updates")
-    parser.add_argument("--method", default="agpo-iforest", choices=sorted(METHODS))
+    parser.add_argument("--method", default="agpo-iforest", choices=METHODS)
     parser.add_argument("--out", default=None)
     args = parser.parse_args(argv)
     import jax

@@ -80,15 +80,12 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
 
     import progress
     from agpo_jax.config import TrainConfig
-    from agpo_jax.methods import build
+    from agpo_jax.methods import build, method_fields
     from agpo_jax.presets import preset
 
     t_start = time.time() if t_start is None else t_start
-    name, _, detector = method.partition("-")
-    values = dict(preset(task), env=task, method=name, total_steps=steps, **overrides)
-    if detector:
-        values["detector"] = detector
-    config = TrainConfig(**values)
+    config = TrainConfig(**{**dict(preset(task), env=task, total_steps=steps, **overrides),
+                            **method_fields(method)})
     trainer = build(config)
     keys = jax.random.split(jax.random.PRNGKey(config.seed), seeds)
     hparams = config.hparams()

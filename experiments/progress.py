@@ -22,6 +22,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import time
 from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
@@ -35,7 +36,6 @@ INDEX = "index.json"
 def out_of_time(t_start: float, last_chunk_s: float, time_budget: Optional[float]) -> bool:
     """Whether one more chunk like the last one (with a 50% margin) would overrun the
     call's `time_budget` seconds since `t_start`. Never before the first chunk."""
-    import time
     return bool(time_budget and last_chunk_s
                 and time.time() - t_start + 1.5 * last_chunk_s > time_budget)
 

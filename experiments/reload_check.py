@@ -31,7 +31,7 @@ def check_task(task: str, episodes: int, seed: int) -> dict:
     from agpo_jax.presets import preset
 
     path = demos.sources_path(task)
-    header = policies.read_header(path)  # a clear error when no source file ships
+    header = policies.read_header(path)
     config = TrainConfig(**{**preset(task), "env": task, "method": "ppo"})
     env = envs.make(task, **config.env_overrides())
     episode_length = config.episode_length or env.episode_length
