@@ -21,6 +21,7 @@ from flax import struct
 
 METHODS = ("ppo", "ppo_bc", "pofd", "rnd", "agpo")
 DETECTORS = ("iforest", "ocsvm")
+ADVANTAGE_ESTIMATORS = ("gae", "brax")
 
 
 @struct.dataclass
@@ -67,6 +68,11 @@ class TrainConfig:
     normalize_observations: bool = True
     max_grad_norm: float = 1.0  # global-norm gradient clipping; 0 turns it off (Brax's default)
     adam_eps: float = 1e-5  # Adam's epsilon; optax.adam's default, 1e-8, is what Brax uses
+    # Advantages: "gae" (Schulman et al.) or "brax" (Brax 0.14's r + gamma v_{t+1} - V, whose
+    # tail is weighted by gamma; agpo_jax.trainer.gae). Brax also recomputes them in every
+    # minibatch with the current value net: gae_per_minibatch=true does that.
+    advantage_estimator: str = "gae"
+    gae_per_minibatch: bool = False
     # Traced coefficients (see HParams).
     learning_rate: float = 3e-4
     discounting: float = 0.99
@@ -117,6 +123,9 @@ class TrainConfig:
         if self.detector not in DETECTORS:
             fail("detector", f"unknown detector {self.detector!r}",
                  f"Choose one of: {', '.join(DETECTORS)}.")
+        if self.advantage_estimator not in ADVANTAGE_ESTIMATORS:
+            fail("advantage_estimator", f"unknown estimator {self.advantage_estimator!r}",
+                 f"Choose one of: {', '.join(ADVANTAGE_ESTIMATORS)}.")
         positive = ("num_envs", "unroll_length", "batch_size", "num_minibatches", "update_epochs",
                     "num_evals", "num_eval_envs", "total_steps", "refit_every", "buffer_size",
                     "buffer_insert", "n_trees", "disc_steps", "disc_batch", "rnd_steps",

@@ -1,6 +1,6 @@
 import numpy as np
 
-from agpo_jax.trainer.gae import compute_gae
+from agpo_jax.trainer.gae import compute_brax_advantages, compute_gae
 
 
 def reference_gae(rewards, values, next_values, terminated, done, gamma, lam):
@@ -39,3 +39,40 @@ def test_timeout_bootstraps_on_true_next_value():
     adv, _ = compute_gae(np.array([[1.0]]), np.array([[0.5]]), np.array([[2.0]]),
                          np.array([[1.0]]), np.array([[1.0]]), 0.9, 0.95)
     assert float(adv[0, 0]) == np.float32(0.5)
+
+
+def reference_brax_advantages(rewards, values, next_values, terminated, done, gamma, lam):
+    """Brax 0.14's estimator as its losses.compute_gae writes it, step by step: the
+    lambda-return v_t, then A_t = r_t + gamma (1 - term_t) v_{t+1} - V_t, with v_{t+1}
+    = V(s'_t) where the episode or the unroll ends (we bootstrap a time-out, as GAE does)."""
+    T, B = rewards.shape
+    _, returns = reference_gae(rewards, values, next_values, terminated, done, gamma, lam)
+    adv = np.zeros((T, B))
+    for b in range(B):
+        for t in range(T):
+            following = next_values[t, b] if (t == T - 1 or done[t, b]) else returns[t + 1, b]
+            adv[t, b] = rewards[t, b] + gamma * (1 - terminated[t, b]) * following - values[t, b]
+    return adv, returns
+
+
+def test_brax_estimator_matches_python_loop_and_weights_its_tail_by_gamma():
+    rng = np.random.default_rng(1)
+    T, B = 11, 6
+    rewards, values, next_values = (rng.normal(size=(T, B)) for _ in range(3))
+    terminated = (rng.uniform(size=(T, B)) < 0.1).astype(np.float32)
+    truncated = ((rng.uniform(size=(T, B)) < 0.15) & (terminated == 0)).astype(np.float32)
+    done = np.maximum(terminated, truncated)
+    # Within an episode, s'_t is s_{t+1}: V(s'_t) = V(s_{t+1}), as in a real unroll.
+    next_values[:-1] = np.where(done[:-1] > 0, next_values[:-1], values[1:])
+    args = (rewards, values, next_values, terminated, done, 0.95, 0.9)
+    adv, targets = compute_brax_advantages(*args)
+    ref_adv, ref_targets = reference_brax_advantages(*args)
+    np.testing.assert_allclose(np.asarray(adv), ref_adv, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(targets), ref_targets, rtol=1e-5, atol=1e-5)
+    # Away from episode ends, A_t = delta_t + gamma A^GAE_{t+1}; GAE's is delta_t + gamma lam ...
+    gae, _ = reference_gae(*args)
+    delta = rewards + 0.95 * (1 - terminated) * next_values - values
+    inside = done[:-1] == 0
+    np.testing.assert_allclose(np.asarray(adv)[:-1][inside], (delta[:-1] + 0.95 * gae[1:])[inside],
+                               rtol=1e-5, atol=1e-5)
+    assert not np.allclose(np.asarray(adv), gae)

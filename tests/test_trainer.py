@@ -144,3 +144,34 @@ def test_gradient_clipping_is_optional_and_brax_presets_turn_it_off():
     assert np.all(np.isfinite(np.asarray(runs[1e-3]["train/grad_norm_policy"])))
     assert not np.allclose(np.asarray(runs[0.0]["train/value_loss"]),
                            np.asarray(runs[1e-3]["train/value_loss"]))
+
+
+def _one_learn(**overrides):
+    """Params after one rollout and one learn step on the maze, and the config."""
+    config = small_config(env="maze", **overrides)
+    trainer = make_train(config, envs.make("maze"))
+    state = jax.jit(trainer.init)(jax.random.PRNGKey(4), config.hparams())
+    data = jax.jit(trainer.pieces["rollout"])(state)
+    params, _, _ = jax.jit(trainer.pieces["learn"])(state, data, config.hparams())
+    return jax.tree.leaves(params)
+
+
+@pytest.mark.parametrize("estimator", ["gae", "brax"])
+def test_per_minibatch_advantages_are_brax_s_recompute(estimator):
+    # One minibatch, one epoch: the value net has not moved yet, so recomputing the
+    # advantages inside the minibatch gives the same update as computing them once.
+    single = dict(num_minibatches=1, update_epochs=1, batch_size=16, advantage_estimator=estimator)
+    once = _one_learn(**single)
+    inside = _one_learn(**single, gae_per_minibatch=True)
+    for a, b in zip(once, inside):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
+    # Several minibatches: later ones see the updated value net, so the runs part.
+    parted = zip(_one_learn(), _one_learn(gae_per_minibatch=True))
+    assert not all(np.allclose(np.asarray(a), np.asarray(b)) for a, b in parted)
+
+
+def test_brax_estimator_changes_the_update_and_unknown_ones_are_named():
+    gae, brax = _one_learn(), _one_learn(advantage_estimator="brax")
+    assert not all(np.allclose(np.asarray(a), np.asarray(b)) for a, b in zip(gae, brax))
+    with pytest.raises(ValueError, match="advantage_estimator"):
+        small_config(advantage_estimator="vtrace")

@@ -32,3 +32,29 @@ def compute_gae(rewards, values, next_values, terminated, done, discounting, gae
 
     _, advantages = jax.lax.scan(backward, jnp.zeros_like(deltas[0]), (deltas, done), reverse=True)
     return advantages, advantages + values
+
+
+def compute_brax_advantages(rewards, values, next_values, terminated, done, discounting,
+                            gae_lambda):
+    """Brax 0.14's policy advantage, with GAE's lambda-return as the value target.
+
+    Same arguments and returns as `compute_gae`. Brax's `ppo.losses.compute_gae` returns
+    the lambda-returns v_t (our targets) and, as the advantage,
+
+        A_t = r_t + gamma (1 - terminated_t) v_{t+1} - V(s_t),
+
+    where v_{t+1} is the lambda-return of the next step. So A_t = delta_t + gamma A^GAE_{t+1}:
+    one step past t, the tail is weighted by gamma, not gamma * lambda. Where the episode
+    ended at t, or the unroll ends, v_{t+1} is V(s'_t) on the true next state. (Brax itself
+    zeroes a timed-out step's advantage, because its auto-reset loses s'_t; we keep it and
+    bootstrap, as `compute_gae` does.)
+    """
+    _, targets = compute_gae(rewards, values, next_values, terminated, done, discounting,
+                             gae_lambda)
+    following = jnp.concatenate([targets[1:], next_values[-1:]], axis=0)
+    following = jnp.where(done > 0, next_values, following)
+    advantages = rewards + discounting * (1.0 - terminated) * following - values
+    return advantages, targets
+
+
+ESTIMATORS = {"gae": compute_gae, "brax": compute_brax_advantages}

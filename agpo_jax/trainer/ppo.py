@@ -27,7 +27,7 @@ from agpo_jax.bonuses.base import Bonus, BonusBatch, zero_bonus
 from agpo_jax.config import HParams, TrainConfig
 from agpo_jax.envs import Env, EpisodeWrapper, VmapWrapper, wrap
 from agpo_jax.trainer import networks, normalizer
-from agpo_jax.trainer.gae import compute_gae
+from agpo_jax.trainer.gae import ESTIMATORS
 
 
 class Transition(NamedTuple):
@@ -168,7 +168,13 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
 
     def _update_minibatch(carry, minibatch, obs_stats, hparams):
         params, opt_state = carry
-        batch, advantages, targets = minibatch
+        if config.gae_per_minibatch:  # Brax's way: the minibatch's sequences, current values
+            batch = minibatch
+            time_major = lambda x: jnp.swapaxes(x, 0, 1)  # [batch, T] <-> [T, batch]
+            advantages, targets = jax.tree.map(time_major, jax.lax.stop_gradient(
+                _advantages(params, obs_stats, jax.tree.map(time_major, batch), hparams)))
+        else:
+            batch, advantages, targets = minibatch
         grads, metrics = jax.grad(_loss, has_aux=True)(params, obs_stats, batch, advantages,
                                                         targets, hparams)
         metrics["train/grad_norm_policy"] = _norm(grads["policy"])
@@ -186,21 +192,28 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         step = lambda c, mb: _update_minibatch(c, mb, obs_stats, hparams)
         return jax.lax.scan(step, carry, shuffled)
 
+    estimator = ESTIMATORS[config.advantage_estimator]
+
     def _advantages(params, obs_stats, data, hparams):
-        """GAE on each unroll, [U, T, B]."""
+        """Advantages and value targets of time-major unrolls: leaves [T, B] or [U, T, B]."""
         values = value_net.apply(params["value"], _normalize(obs_stats, data.obs))
         next_values = value_net.apply(params["value"], _normalize(obs_stats, data.next_obs))
         rewards = hparams.reward_scaling * (data.reward + hparams.bonus_scale * data.bonus)
-        gae = jax.vmap(compute_gae, in_axes=(0, 0, 0, 0, 0, None, None))
-        return gae(rewards, values, next_values, data.terminated, data.done,
-                   hparams.discounting, hparams.gae_lambda)
+        over_unrolls = estimator
+        for _ in range(rewards.ndim - 2):
+            over_unrolls = jax.vmap(over_unrolls, in_axes=(0, 0, 0, 0, 0, None, None))
+        return over_unrolls(rewards, values, next_values, data.terminated, data.done,
+                            hparams.discounting, hparams.gae_lambda)
 
     def _learn(params, opt_state, obs_stats, data, hparams, key):
-        """GAE, then update_epochs passes of num_minibatches minibatches."""
-        advantages, targets = _advantages(params, obs_stats, data, hparams)
+        """Advantages (here, or per minibatch), then update_epochs x num_minibatches steps."""
         # [U, T, B, ...] -> sequences [U * B, T, ...], as Brax batches them.
         to_sequences = lambda x: jnp.swapaxes(x, 1, 2).reshape((-1, unroll) + x.shape[3:])
-        sequences = jax.tree.map(to_sequences, (data, advantages, targets))
+        if config.gae_per_minibatch:
+            sequences = jax.tree.map(to_sequences, data)
+        else:
+            advantages, targets = _advantages(params, obs_stats, data, hparams)
+            sequences = jax.tree.map(to_sequences, (data, advantages, targets))
         epoch = lambda c, k: _update_epoch(c, k, sequences, obs_stats, hparams)
         (params, opt_state), loss_metrics = jax.lax.scan(
             epoch, (params, opt_state), jax.random.split(key, config.update_epochs))
