@@ -64,6 +64,7 @@ class TrainConfig:
     num_evals: int = 20
     num_eval_envs: int = 32
     policy_hidden: Tuple[int, ...] = (64, 64)
+    policy_init_scale: float = 0.01  # variance factor of the policy's last-layer init; 1.0 = Brax's
     value_hidden: Tuple[int, ...] = (64, 64)
     normalize_observations: bool = True
     max_grad_norm: float = 1.0  # global-norm gradient clipping; 0 turns it off (Brax's default)
@@ -154,7 +155,7 @@ class TrainConfig:
             fail("max_grad_norm", f"must be >= 0, got {self.max_grad_norm!r}",
                  "Use 0 to turn clipping off, or a positive norm.")
         for name in ("learning_rate", "clip_epsilon", "reward_scaling", "adam_eps",
-                     "disc_learning_rate", "rnd_learning_rate", "bc_learning_rate"):
+                     "policy_init_scale", "disc_learning_rate", "rnd_learning_rate", "bc_learning_rate"):
             if not getattr(self, name) > 0:
                 fail(name, f"must be > 0, got {getattr(self, name)!r}", "Use a positive value.")
         for name in ("discounting", "gae_lambda"):

@@ -25,7 +25,7 @@ from typing import Any, Dict, List, Optional
 FIELD_HELP = {
     "total_steps": "env steps per seed (alias --steps)",
     "bonus_scale": "beta (AGPO), lambda (POfD), intrinsic coefficient (RND)",
-    "demos": "path to a demo .npz (default: the task's shipped pool)",
+    "demos": "path to a demo .npz; '' is the task's shipped pool",
     "demo_mix": "trajectories per source drawn from the demos, e.g. 5,5,5,5, or a Table 3 set demo1..demo5",
     "method": "ppo | ppo_bc | pofd | rnd | agpo",
     "detector": "iforest | ocsvm (AGPO's A_d and A_q)",
@@ -41,12 +41,20 @@ def _parse_value(field: dataclasses.Field, text: str):
                                          f"{str(error)[len(field.name):]}") from None
 
 
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows argparse defaults, except None: a config flag's help names the field's own
+    default, and its argparse default None only means "not given"."""
+
+    def _get_help_string(self, action):
+        return action.help if action.default is None else super()._get_help_string(action)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from agpo_jax.config import TrainConfig
 
     parser = argparse.ArgumentParser(
         prog="python -m agpo_jax.train", description=__doc__.split("\n\n")[0],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        formatter_class=_HelpFormatter)
     run = parser.add_argument_group("run")
     run.add_argument("--seeds", type=int, default=1, help="seeds, vmapped in one program")
     run.add_argument("--out", default=None,

@@ -7,10 +7,16 @@ import subprocess
 
 
 def commit() -> str:
-    """The checkout's short hash; $AGPO_COMMIT where the tree travelled without .git (the device)."""
+    """The commit under test: $AGPO_COMMIT when set, else the checkout's short hash.
+
+    The variable wins because the device machine's copy of the tree may hold a stale
+    .git: on 2026-12-15 a run there of commit 1807541 found be29e2d in it."""
+    named = os.environ.get("AGPO_COMMIT", "").strip()
+    if named:
+        return named
     try:
         found = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
                                text=True, cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip()
     except OSError:
         found = ""
-    return found or os.environ.get("AGPO_COMMIT", "unknown")
+    return found or "unknown"

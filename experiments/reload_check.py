@@ -1,6 +1,6 @@
 """Reload the source policies shipped with a pool and check that they reproduce its returns.
 
-    python experiments/reload_check.py --tasks cartpole_swingup,reacher --episodes 20 --out DIR
+    python experiments/reload_check.py --tasks cartpole_swingup,reacher,halfcheetah --episodes 20 --out DIR
 
 For each task, every source in `agpo_jax/data/<task>_sources.npz` is loaded with
 `agpo_jax.demos.policies.load_policy` and rolls out `--episodes` fresh deterministic
@@ -45,7 +45,7 @@ def check_task(task: str, episodes: int, seed: int) -> dict:
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--tasks", default="cartpole_swingup,reacher",
+    parser.add_argument("--tasks", default="cartpole_swingup,reacher,halfcheetah",
                         help="comma-separated tasks whose pools ship source policies")
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--seed", type=int, default=7, help="for fresh episodes, unlike make_demos'")

@@ -73,6 +73,7 @@ def test_help_lists_every_config_field(capsys):
     text = capsys.readouterr().out
     for flag in ("--bonus-scale", "--refit-every", "--n-trees", "--seeds", "--resume", "--demo-mix"):
         assert flag in text
+    assert "(default: 64)" in text and "(default: None)" not in text  # the field's own default
 
 
 def test_set_assignments_parse_like_the_flags():

@@ -213,3 +213,13 @@ def test_reload_check_reproduces_the_shipped_cartpole_sources(tmp_path):
     assert (tmp_path / "reload_check.json").exists()
     with pytest.raises(SystemExit):
         reload_check.main(["--tasks", "maze"])  # the maze's pool is scripted: no policies ship
+
+
+def test_provenance_prefers_the_named_commit(monkeypatch):
+    import provenance
+    monkeypatch.setenv("AGPO_COMMIT", "abc1234")
+    assert provenance.commit() == "abc1234"  # the device's copy may hold a stale .git
+    monkeypatch.delenv("AGPO_COMMIT")
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                          cwd=ROOT).stdout.strip()
+    assert provenance.commit() == (head or "unknown")

@@ -175,3 +175,16 @@ def test_brax_estimator_changes_the_update_and_unknown_ones_are_named():
     assert not all(np.allclose(np.asarray(a), np.asarray(b)) for a, b in zip(gae, brax))
     with pytest.raises(ValueError, match="advantage_estimator"):
         small_config(advantage_estimator="vtrace")
+
+
+def test_policy_init_scale_sets_the_last_layer_and_is_checked():
+    obs = jax.random.normal(jax.random.PRNGKey(0), (256, 2))
+    spreads = []
+    for scale in (0.01, 1.0):
+        config = small_config(env="maze", policy_init_scale=scale)
+        trainer = make_train(config, envs.make("maze"))
+        state = jax.jit(trainer.init)(jax.random.PRNGKey(5), config.hparams())
+        spreads.append(float(jnp.std(trainer.policy_apply(state.params["policy"], obs))))
+    assert 8 < spreads[1] / spreads[0] < 12  # a variance factor: weights scale by sqrt(100)
+    with pytest.raises(ValueError, match="policy_init_scale"):
+        small_config(policy_init_scale=0.0)

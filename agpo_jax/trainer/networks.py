@@ -39,9 +39,14 @@ def make_mlp(obs_size: int, hidden: Sequence[int], out: int, final_scale: float 
     return Network(lambda key: module.init(key, jnp.zeros((1, obs_size))), module.apply)
 
 
-def make_policy_network(obs_size: int, action_size: int, hidden: Sequence[int]) -> Network:
-    """Outputs [..., 2 * action_size]: the mean and the pre-softplus scale."""
-    return make_mlp(obs_size, hidden, 2 * action_size, final_scale=0.01)
+def make_policy_network(obs_size: int, action_size: int, hidden: Sequence[int],
+                        final_scale: float = 0.01) -> Network:
+    """Outputs [..., 2 * action_size]: the mean and the pre-softplus scale.
+
+    The last layer's init is variance_scaling(final_scale, fan_in, uniform): 0.01 (our
+    default) gives weights a tenth of lecun-uniform's, so every state starts near mean 0
+    and scale softplus(0); 1.0 is lecun-uniform, Brax's init."""
+    return make_mlp(obs_size, hidden, 2 * action_size, final_scale=final_scale)
 
 
 def make_value_network(obs_size: int, hidden: Sequence[int]) -> Network:

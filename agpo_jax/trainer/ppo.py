@@ -106,7 +106,8 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
     train_env = wrap(env, episode_length)
     eval_env = VmapWrapper(EpisodeWrapper(env, episode_length))
     obs_size, action_size = env.observation_size, env.action_size
-    policy_net = networks.make_policy_network(obs_size, action_size, config.policy_hidden)
+    policy_net = networks.make_policy_network(obs_size, action_size, config.policy_hidden,
+                                             config.policy_init_scale)
     value_net = networks.make_value_network(obs_size, config.value_hidden)
     adam = optax.scale_by_adam(eps=config.adam_eps)
     optimizer = (optax.chain(optax.clip_by_global_norm(config.max_grad_norm), adam)
