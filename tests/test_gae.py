@@ -16,14 +16,18 @@ def reference_gae(rewards, values, next_values, terminated, done, gamma, lam):
     return adv, adv + values
 
 
-def test_gae_matches_python_loop_with_timeouts_and_terminations():
-    rng = np.random.default_rng(0)
-    T, B = 13, 5
+def random_unroll(seed, T, B):
+    """Random rewards and values, with terminations (10%) and time-outs (15%) mixed in."""
+    rng = np.random.default_rng(seed)
     rewards, values, next_values = (rng.normal(size=(T, B)) for _ in range(3))
     terminated = (rng.uniform(size=(T, B)) < 0.1).astype(np.float32)
     truncated = ((rng.uniform(size=(T, B)) < 0.15) & (terminated == 0)).astype(np.float32)
-    done = np.maximum(terminated, truncated)
     assert truncated.sum() > 0 and terminated.sum() > 0
+    return rewards, values, next_values, terminated, np.maximum(terminated, truncated)
+
+
+def test_gae_matches_python_loop_with_timeouts_and_terminations():
+    rewards, values, next_values, terminated, done = random_unroll(0, 13, 5)
     adv, targets = compute_gae(rewards, values, next_values, terminated, done, 0.97, 0.9)
     ref_adv, ref_targets = reference_gae(rewards, values, next_values, terminated, done, 0.97, 0.9)
     np.testing.assert_allclose(np.asarray(adv), ref_adv, rtol=1e-5, atol=1e-5)
@@ -56,12 +60,7 @@ def reference_brax_advantages(rewards, values, next_values, terminated, done, ga
 
 
 def test_brax_estimator_matches_python_loop_and_weights_its_tail_by_gamma():
-    rng = np.random.default_rng(1)
-    T, B = 11, 6
-    rewards, values, next_values = (rng.normal(size=(T, B)) for _ in range(3))
-    terminated = (rng.uniform(size=(T, B)) < 0.1).astype(np.float32)
-    truncated = ((rng.uniform(size=(T, B)) < 0.15) & (terminated == 0)).astype(np.float32)
-    done = np.maximum(terminated, truncated)
+    rewards, values, next_values, terminated, done = random_unroll(1, 11, 6)
     # Within an episode, s'_t is s_{t+1}: V(s'_t) = V(s_{t+1}), as in a real unroll.
     next_values[:-1] = np.where(done[:-1] > 0, next_values[:-1], values[1:])
     args = (rewards, values, next_values, terminated, done, 0.95, 0.9)
