@@ -138,3 +138,17 @@ def test_shipped_source_policies_reproduce_their_pools_actions():
             rows = np.flatnonzero(data.source == k)[:2000]
             np.testing.assert_allclose(np.asarray(policy.act(data.obs[rows])), data.action[rows],
                                        atol=atol)
+
+
+def test_collector_rolls_out_in_full_float32():
+    # On a GPU jax's default float32 matmul is TF32; pools and reload checks must not be.
+    import jax
+    import jax.numpy as jnp
+
+    from agpo_jax import envs
+    from agpo_jax.demos import collect
+    env = envs.make("maze")
+    run = collect.make_collector(env, lambda w, obs: jnp.tanh(obs @ w), 2, 5)
+    text = str(jax.make_jaxpr(run)(jnp.ones((env.observation_size, env.action_size)),
+                                   jax.random.PRNGKey(0)))
+    assert "dot_general" in text and "Precision.HIGHEST" in text

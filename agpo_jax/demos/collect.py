@@ -31,9 +31,12 @@ def make_collector(env: Env, act: Callable, num_episodes: int, episode_length: i
     """A jitted (params, key) -> (obs, action, next_obs, task_reward, alive), each [T, n, ...].
 
     `act(params, obs)` is the policy; passing params in lets one compiled program roll
-    out many policies of the same shape."""
+    out many policies of the same shape. Its matmuls run in full float32 even on a GPU
+    (where jax's default is TF32), so that a pool recorded there replays the same
+    actions on any device."""
     batched = VmapWrapper(EpisodeWrapper(env, episode_length))
 
+    @jax.default_matmul_precision("float32")
     def run(params, key):
         state = batched.reset(jax.random.split(key, num_episodes))
 
