@@ -200,7 +200,7 @@ def row_brax(env_name, steps, tiny):
                    unroll_length=config.unroll_length, num_minibatches=config.num_minibatches,
                    num_updates_per_batch=config.update_epochs, discounting=config.discounting,
                    learning_rate=config.learning_rate, entropy_cost=config.entropy_cost,
-                   num_envs=config.num_envs, batch_size=config.batch_size, seed=0,
+                   num_envs=config.num_envs, batch_size=config.batch_size, seed=config.seed,
                    num_eval_envs=config.num_eval_envs, progress_fn=progress)
     last = times[-1][2]
     sps = float(last.get("training/sps", 0.0))
