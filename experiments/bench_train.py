@@ -40,7 +40,8 @@ def _peak_memory_mb():
     return round(stats.get("peak_bytes_in_use", 0) / 2**20, 1)
 
 
-SETTINGS = {}  # --set FIELD=VALUE, applied to every row of ours (and the raw row)
+SETTINGS = {}  # --set FIELD=VALUE, applied to every row's config; brax_ppo takes the fields
+#               it passes to Brax (batch shape, coefficients, seed), not ours alone (solver, method)
 
 
 def _config(env, steps, tiny, **changes):
@@ -263,7 +264,8 @@ def main():
     parser.add_argument("--tiny", action="store_true", help="CPU smoke configuration (maze)")
     parser.add_argument("--out", default=None, help="markdown table path")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                        help="a config change for every row but brax_ppo, e.g. num_envs=8192")
+                        help="a config change for every row, e.g. num_envs=8192 (brax_ppo: the "
+                             "fields it passes to Brax, such as seed)")
     parser.add_argument("--log-dir", default=None, help="keep each row's stderr here")
     parser.add_argument("--row-timeout", type=float, default=None, help="seconds per row")
     parser.add_argument("--row", default=None, help=argparse.SUPPRESS)  # child process

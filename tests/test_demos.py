@@ -1,5 +1,4 @@
 import glob
-import json
 import os
 
 import numpy as np
@@ -130,9 +129,7 @@ def test_shipped_source_policies_reproduce_their_pools_actions():
         assert os.path.exists(sources), f"{path} ships without {sources}"
         # A pool recorded on a GPU ran its float32 matmuls in TF32 (jax's default there), so
         # its actions match a CPU replay to about 1e-2 (HalfCheetah's: 6.6e-3 at most), not 1e-4.
-        with np.load(path) as raw:
-            device = json.loads(str(raw["header"])).get("device", "cpu")
-        atol = 1e-4 if device == "cpu" else 2e-2
+        atol = 1e-4 if data.header.get("device", "cpu") == "cpu" else 2e-2
         for k in range(data.num_sources):
             policy = policies.load_policy(sources, k)
             rows = np.flatnonzero(data.source == k)[:2000]

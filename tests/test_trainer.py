@@ -147,7 +147,7 @@ def test_gradient_clipping_is_optional_and_brax_presets_turn_it_off():
 
 
 def _one_learn(**overrides):
-    """Params after one rollout and one learn step on the maze, and the config."""
+    """The param leaves after one rollout and one learn step on the maze."""
     config = small_config(env="maze", **overrides)
     trainer = make_train(config, envs.make("maze"))
     state = jax.jit(trainer.init)(jax.random.PRNGKey(4), config.hparams())
