@@ -179,15 +179,9 @@ def row_pieces(env_name, steps, tiny, method, detector="iforest"):
 
 
 def row_brax(env_name, steps, tiny):
-    import jax
-    import jax.numpy as jnp
-    if not hasattr(jax, "device_put_replicated"):  # removed in jax 0.10; Brax PPO still calls it
-        jax.device_put_replicated = lambda x, devices: jax.pmap(lambda _: x)(jnp.arange(len(devices)))
-    from brax import envs as brax_envs
-    from brax.training.agents.ppo import train as brax_ppo
+    from brax_reference import brax_ppo_train
 
     config = _config(env_name, steps, tiny)
-    env = brax_envs.get_environment(env_name, backend="mjx")
     times = []
 
     def progress(step, metrics):
@@ -195,14 +189,7 @@ def row_brax(env_name, steps, tiny):
 
     t0 = time.time()
     # num_evals=3: two training epochs; the second one is free of compilation.
-    brax_ppo.train(environment=env, num_timesteps=steps, num_evals=3,
-                   reward_scaling=config.reward_scaling, episode_length=config.episode_length or 1000,
-                   normalize_observations=True, action_repeat=1,
-                   unroll_length=config.unroll_length, num_minibatches=config.num_minibatches,
-                   num_updates_per_batch=config.update_epochs, discounting=config.discounting,
-                   learning_rate=config.learning_rate, entropy_cost=config.entropy_cost,
-                   num_envs=config.num_envs, batch_size=config.batch_size, seed=config.seed,
-                   num_eval_envs=config.num_eval_envs, progress_fn=progress)
+    brax_ppo_train(config, 3, progress)
     last = times[-1][2]
     sps = float(last.get("training/sps", 0.0))
     first_epoch = times[1][1] - times[0][1]

@@ -223,3 +223,36 @@ def test_provenance_prefers_the_named_commit(monkeypatch):
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                           cwd=ROOT).stdout.strip()
     assert provenance.commit() == (head or "unknown")
+
+
+def test_brax_reference_passes_brax_arguments_it_takes(monkeypatch, tmp_path):
+    """Every keyword brax_reference passes exists in Brax's ppo.train, with our preset's
+    values; its curve record is written per eval. Brax's train itself is replaced by a
+    recorder here (a real MJX compile takes minutes on 2 CPU cores)."""
+    import inspect
+    import brax_reference
+    from brax.training.agents.ppo import train as brax_ppo
+
+    real = inspect.signature(brax_ppo.train)
+    seen = []
+
+    def fake_train(**kwargs):
+        real.bind(**kwargs)  # raises TypeError on a keyword Brax does not take
+        seen.append(kwargs)
+        for step in (0, kwargs["num_timesteps"]):
+            kwargs["progress_fn"](step, {"eval/episode_reward": float(step + kwargs["seed"])})
+
+    monkeypatch.setattr(brax_ppo, "train", fake_train)
+    out = tmp_path / "curve.json"
+    record = brax_reference.main(["--seeds", "1,2", "--steps", "3000000", "--num-evals", "2",
+                                  "--out", str(out)])
+    assert [k["seed"] for k in seen] == [1, 2]
+    assert seen[0]["num_envs"] == 2048 and seen[0]["batch_size"] == 512
+    assert seen[0]["discounting"] == 0.95 and seen[0]["num_updates_per_batch"] == 8
+    with open(out) as f:
+        saved = json.load(f)
+    assert saved == json.loads(json.dumps(record))
+    assert [p["eval_return"] for p in saved["seeds"]["2"]] == [2.0, 3000002.0]
+    for bad in (["--seeds", "a"], ["--num-evals", "1"], ["--set", "bogus=1"]):
+        with pytest.raises(SystemExit):
+            brax_reference.main(bad + ["--out", str(out)])
