@@ -22,6 +22,7 @@ from flax import struct
 METHODS = ("ppo", "ppo_bc", "pofd", "rnd", "agpo")
 DETECTORS = ("iforest", "ocsvm")
 ADVANTAGE_ESTIMATORS = ("gae", "brax")
+ENTROPY_ESTIMATORS = ("rollout", "resample")
 
 
 @struct.dataclass
@@ -74,6 +75,10 @@ class TrainConfig:
     # minibatch with the current value net: gae_per_minibatch=true does that.
     advantage_estimator: str = "gae"
     gae_per_minibatch: bool = False
+    # The entropy bonus's one-sample estimate of the squashed policy's entropy, at "rollout"
+    # (the stored raw action: no gradient through the tanh term) or "resample" (a fresh
+    # reparameterised sample in every minibatch, as Brax's loss draws it).
+    entropy_estimator: str = "rollout"
     # Traced coefficients (see HParams).
     learning_rate: float = 3e-4
     discounting: float = 0.99
@@ -127,6 +132,9 @@ class TrainConfig:
         if self.advantage_estimator not in ADVANTAGE_ESTIMATORS:
             fail("advantage_estimator", f"unknown estimator {self.advantage_estimator!r}",
                  f"Choose one of: {', '.join(ADVANTAGE_ESTIMATORS)}.")
+        if self.entropy_estimator not in ENTROPY_ESTIMATORS:
+            fail("entropy_estimator", f"unknown estimator {self.entropy_estimator!r}",
+                 f"Choose one of: {', '.join(ENTROPY_ESTIMATORS)}.")
         positive = ("num_envs", "unroll_length", "batch_size", "num_minibatches", "update_epochs",
                     "num_evals", "num_eval_envs", "total_steps", "refit_every", "buffer_size",
                     "buffer_insert", "n_trees", "disc_steps", "disc_batch", "rnd_steps",

@@ -132,3 +132,47 @@ def test_our_default_advantages_differ_from_braxs():
     """The comparison can tell: GAE's advantages (our default) give another policy loss."""
     _, ours, theirs, _, _ = _losses(False, estimator="gae", per_minibatch=False)
     assert abs(float(ours["train/policy_loss"]) - float(theirs["policy_loss"])) > 1e-3
+
+
+def test_resampled_entropy_reaches_the_policy_mean():
+    """Brax's entropy estimate samples afresh, so its tanh term pulls the mean towards 0;
+    at the rollout's stored action the mean gets no gradient from the entropy."""
+    from agpo_jax.trainer import networks
+
+    logits = jnp.array([[1.5, -0.5, 0.2, 0.1]])  # mean (1.5, -0.5), pre-softplus scales
+    stored = jnp.array([[0.3, 0.4]])
+    key = jax.random.PRNGKey(3)
+    at_rollout = jax.grad(lambda l: networks.entropy(l, stored).sum())(logits)
+    resampled = jax.grad(lambda l: networks.entropy(l, networks.sample_raw(key, l)).sum())(logits)
+    np.testing.assert_allclose(at_rollout[0, :2], 0.0)
+    assert np.all(np.abs(resampled[0, :2]) > 1e-3)
+    assert float(resampled[0, 0]) < 0  # a positive mean is pulled down, out of saturation
+
+
+@pytest.mark.parametrize("estimator", ["rollout", "resample"])
+def test_entropy_estimator_in_the_update(estimator):
+    """The logged entropy is taken at the rollout's raw actions, or at fresh samples.
+
+    The rollout's raw actions are set far out in tanh's saturation (u = 6), where the
+    squashed entropy's one-sample estimate is about -10 per action dimension lower than at
+    the policy's own samples (scale near 0.7)."""
+    from agpo_jax.trainer import networks
+
+    config = TrainConfig(env="maze", num_envs=B, batch_size=B, num_minibatches=2,
+                         unroll_length=T, update_epochs=1, entropy_cost=0.1,
+                         entropy_estimator=estimator, num_evals=1, num_eval_envs=2,
+                         total_steps=2 * B * T, policy_hidden=(16,), value_hidden=(16,))
+    trainer = make_train(config, Drift())
+    hparams = config.hparams()
+    state = trainer.init(jax.random.PRNGKey(0), hparams)
+    data = trainer.pieces["rollout"](state)
+    data = data._replace(raw_action=jnp.full_like(data.raw_action, 6.0))
+    _, _, metrics = trainer.pieces["learn"](state, data, hparams)
+    logits = trainer.policy_apply(state.params["policy"],
+                                  normalizer.normalize(state.obs_stats, data.obs))
+    at_rollout = float(jnp.mean(networks.entropy(logits, data.raw_action)))
+    fresh = networks.sample_raw(jax.random.PRNGKey(9), logits)
+    at_samples = float(jnp.mean(networks.entropy(logits, fresh)))
+    assert at_samples - at_rollout > 15.0
+    expected = at_rollout if estimator == "rollout" else at_samples
+    np.testing.assert_allclose(float(metrics["train/entropy"]), expected, atol=1.0)

@@ -152,23 +152,27 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
                    "train/episodes": done.sum().astype(jnp.float32)}
         return env_state, episode_return, data, metrics
 
-    def _loss(params, obs_stats, batch, advantages, targets, hparams):
+    def _loss(params, obs_stats, batch, advantages, targets, hparams, key):
         obs = _normalize(obs_stats, batch.obs)
         logits = policy_net.apply(params["policy"], obs)
+        # The entropy's sample: the rollout's raw action, or a fresh reparameterised one.
+        entropy_raw = (networks.sample_raw(key, logits) if config.entropy_estimator == "resample"
+                       else batch.raw_action)
         new_log_prob = networks.log_prob(logits, batch.raw_action)
         ratio = jnp.exp(new_log_prob - batch.log_prob)
         advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
         clipped = jnp.clip(ratio, 1.0 - hparams.clip_epsilon, 1.0 + hparams.clip_epsilon)
         policy_loss = -jnp.mean(jnp.minimum(ratio * advantages, clipped * advantages))
         value_loss = 0.5 * jnp.mean((value_net.apply(params["value"], obs) - targets) ** 2)
-        entropy = jnp.mean(networks.entropy(logits, batch.raw_action))
+        entropy = jnp.mean(networks.entropy(logits, entropy_raw))
         loss = policy_loss + hparams.value_cost * value_loss - hparams.entropy_cost * entropy
         approx_kl = jnp.mean((ratio - 1.0) - jnp.log(ratio))
         return loss, {"train/policy_loss": policy_loss, "train/value_loss": value_loss,
                       "train/entropy": entropy, "train/approx_kl": approx_kl}
 
-    def _update_minibatch(carry, minibatch, obs_stats, hparams):
+    def _update_minibatch(carry, inputs, obs_stats, hparams):
         params, opt_state = carry
+        minibatch, key = inputs
         if config.gae_per_minibatch:  # Brax's way: the minibatch's sequences, current values
             batch = minibatch
             time_major = lambda x: jnp.swapaxes(x, 0, 1)  # [batch, T] <-> [T, batch]
@@ -177,7 +181,7 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         else:
             batch, advantages, targets = minibatch
         grads, metrics = jax.grad(_loss, has_aux=True)(params, obs_stats, batch, advantages,
-                                                        targets, hparams)
+                                                        targets, hparams, key)
         metrics["train/grad_norm_policy"] = _norm(grads["policy"])
         metrics["train/grad_norm_value"] = _norm(grads["value"])
         updates, opt_state = optimizer.update(grads, opt_state, params)
@@ -190,8 +194,10 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         shuffled = jax.tree.map(
             lambda x: x[order].reshape((config.num_minibatches, config.batch_size) + x.shape[1:]),
             sequences)
-        step = lambda c, mb: _update_minibatch(c, mb, obs_stats, hparams)
-        return jax.lax.scan(step, carry, shuffled)
+        # The minibatches' own keys (the entropy's resample) leave the permutation's key as it was.
+        keys = jax.random.split(jax.random.fold_in(key, 1), config.num_minibatches)
+        step = lambda c, inputs: _update_minibatch(c, inputs, obs_stats, hparams)
+        return jax.lax.scan(step, carry, (shuffled, keys))
 
     estimator = ESTIMATORS[config.advantage_estimator]
 
