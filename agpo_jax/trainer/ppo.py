@@ -174,10 +174,11 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         params, opt_state = carry
         minibatch, key = inputs
         if config.gae_per_minibatch:  # Brax's way: the minibatch's sequences, current values
-            batch = minibatch
+            batch, final_values = minibatch
             time_major = lambda x: jnp.swapaxes(x, 0, 1)  # [batch, T] <-> [T, batch]
             advantages, targets = jax.tree.map(time_major, jax.lax.stop_gradient(
-                _advantages(params, obs_stats, jax.tree.map(time_major, batch), hparams)))
+                _sequence_advantages(params, obs_stats, jax.tree.map(time_major, batch),
+                                     time_major(final_values), hparams)))
         else:
             batch, advantages, targets = minibatch
         grads, metrics = jax.grad(_loss, has_aux=True)(params, obs_stats, batch, advantages,
@@ -212,12 +213,30 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         return over_unrolls(rewards, values, next_values, data.terminated, data.done,
                             hparams.discounting, hparams.gae_lambda)
 
+    def _sequence_advantages(params, obs_stats, data, final_values, hparams):
+        """Advantages of [T, b] sequences with the current value net, as Brax's loss has them.
+
+        Inside a sequence, s'_t is s_{t+1} unless the episode ended at t, so V(s'_t) reuses
+        V(s_{t+1}), which the loss computes anyway (XLA shares the two), and only the last
+        step's V(s'_{T-1}) is new. Where an episode ended inside the sequence, V(s'_t) is
+        `final_values`, computed once per batch before the epochs: it bootstraps time-outs
+        only (a terminal step's is multiplied by 0), where Brax's own loss zeroes the step."""
+        values = value_net.apply(params["value"], _normalize(obs_stats, data.obs))
+        last = value_net.apply(params["value"], _normalize(obs_stats, data.next_obs[-1]))
+        following = jnp.concatenate([values[1:], last[None]], axis=0)
+        ended_inside = (data.done > 0).at[-1].set(False)
+        next_values = jnp.where(ended_inside, final_values, following)
+        rewards = hparams.reward_scaling * (data.reward + hparams.bonus_scale * data.bonus)
+        return estimator(rewards, values, next_values, data.terminated, data.done,
+                         hparams.discounting, hparams.gae_lambda)
+
     def _learn(params, opt_state, obs_stats, data, hparams, key):
         """Advantages (here, or per minibatch), then update_epochs x num_minibatches steps."""
         # [U, T, B, ...] -> sequences [U * B, T, ...], as Brax batches them.
         to_sequences = lambda x: jnp.swapaxes(x, 1, 2).reshape((-1, unroll) + x.shape[3:])
         if config.gae_per_minibatch:
-            sequences = jax.tree.map(to_sequences, data)
+            final_values = value_net.apply(params["value"], _normalize(obs_stats, data.next_obs))
+            sequences = jax.tree.map(to_sequences, (data, final_values))
         else:
             advantages, targets = _advantages(params, obs_stats, data, hparams)
             sequences = jax.tree.map(to_sequences, (data, advantages, targets))
