@@ -84,7 +84,7 @@ def _losses(terminate, estimator="brax", per_minibatch=True):
     # Statistics that do not clip (ours clips normalised obs at 10; Brax's does not).
     stats = normalizer.from_data(jnp.concatenate([data.obs, data.next_obs]))
     state = state.replace(obs_stats=stats)
-    _, _, ours = trainer.pieces["learn"](state, data, hparams)
+    _, _, ours = jax.jit(trainer.pieces["learn"])(state, data, hparams)
 
     networks = brax_networks.make_ppo_networks(
         OBS, ACT, preprocess_observations_fn=running_statistics.normalize,
