@@ -17,12 +17,10 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
-import os
 import sys
 import time
 
-from provenance import commit
+from provenance import commit, write_json
 
 
 def shim_device_put_replicated():
@@ -95,13 +93,6 @@ def main(argv=None):
               "command": "python experiments/brax_reference.py " + " ".join(sys.argv[1:] if argv is None else argv),
               "changes": args.set, "seeds": {}}
 
-    def write():
-        os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-        tmp = args.out + ".tmp"
-        with open(tmp, "w") as f:
-            json.dump(record, f, indent=1)
-        os.replace(tmp, args.out)
-
     for seed, config in zip(seeds, configs):
         curve = record["seeds"][str(seed)] = []
         start = time.time()
@@ -113,7 +104,7 @@ def main(argv=None):
                 point["train_sps"] = float(metrics["training/sps"])
             curve.append(point)
             print(f"seed {seed}: {point}", flush=True)
-            write()
+            write_json(args.out, record)
 
         brax_ppo_train(config, args.num_evals, progress)
     return record

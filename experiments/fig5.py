@@ -36,7 +36,7 @@ import shutil
 import sys
 import time
 
-from provenance import commit
+from provenance import commit, write_json
 
 TASKS = ("halfcheetah", "hopper", "reacher", "swimmer", "walker2d", "halfcheetah_sparse",
          "walker2d_sparse", "cartpole_swingup_sparse", "finger_spin")
@@ -149,10 +149,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
         record["final_by_beta"] = {str(b): dict(mean=float(f.mean()), std=float(f.std()))
                                    for b, f in zip(betas, finals)}
     path = cell_path(task, method, results, config.demo_mix, ",".join(map(str, betas or [])))
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    with open(path + ".tmp", "w") as f:
-        json.dump(record, f, indent=1)
-    os.replace(path + ".tmp", path)
+    write_json(path, record)
     if progress_dir:
         shutil.rmtree(progress_dir, ignore_errors=True)
     return record

@@ -20,3 +20,13 @@ def commit() -> str:
     except OSError:
         found = ""
     return found or "unknown"
+
+
+def write_json(path: str, record) -> None:
+    """Writes a results record atomically (a temporary file, then a rename), so that a run
+    cut off mid-write leaves the previous record whole."""
+    import json
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path + ".tmp", "w") as f:
+        json.dump(record, f, indent=1)
+    os.replace(path + ".tmp", path)

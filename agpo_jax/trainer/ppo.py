@@ -202,11 +202,15 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
 
     estimator = ESTIMATORS[config.advantage_estimator]
 
+    def _learning_reward(data, hparams):
+        """T = R + beta * B, scaled: the reward the update learns from."""
+        return hparams.reward_scaling * (data.reward + hparams.bonus_scale * data.bonus)
+
     def _advantages(params, obs_stats, data, hparams):
         """Advantages and value targets of time-major unrolls: leaves [T, B] or [U, T, B]."""
         values = value_net.apply(params["value"], _normalize(obs_stats, data.obs))
         next_values = value_net.apply(params["value"], _normalize(obs_stats, data.next_obs))
-        rewards = hparams.reward_scaling * (data.reward + hparams.bonus_scale * data.bonus)
+        rewards = _learning_reward(data, hparams)
         over_unrolls = estimator
         for _ in range(rewards.ndim - 2):
             over_unrolls = jax.vmap(over_unrolls, in_axes=(0, 0, 0, 0, 0, None, None))
@@ -226,7 +230,7 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         following = jnp.concatenate([values[1:], last[None]], axis=0)
         ended_inside = (data.done > 0).at[-1].set(False)
         next_values = jnp.where(ended_inside, final_values, following)
-        rewards = hparams.reward_scaling * (data.reward + hparams.bonus_scale * data.bonus)
+        rewards = _learning_reward(data, hparams)
         return estimator(rewards, values, next_values, data.terminated, data.done,
                          hparams.discounting, hparams.gae_lambda)
 
