@@ -13,7 +13,16 @@ from typing import Any, Dict
 # 32 minibatches, 8 epochs, discount 0.95, lr 3e-4, entropy 1e-3, obs normalisation,
 # Brax's default networks (policy 4 x 32, value 5 x 256), and Brax's optimiser: optax.adam
 # (eps 1e-8) with no gradient clipping (brax.training.agents.ppo.train's max_grad_norm=None).
+# The loss is Brax's too (brax/training/agents/ppo/losses.py, compute_ppo_loss; checked term
+# for term in tests/test_brax_parity.py): its advantage estimator, recomputed per minibatch
+# with the current value net, the entropy of a fresh reparameterised sample, and the policy's
+# last layer at lecun-uniform scale. With them our PPO reached 5,344 (mean of 3 seeds) at
+# 19.7M steps, against Brax's reference 5,230 at 17.0M; without them 2,811
+# (experiments/results/ppo_vs_brax.md, attempts 2 and 3).
+_BRAX_LOSS = dict(policy_init_scale=1.0, advantage_estimator="brax", gae_per_minibatch=True,
+                  entropy_estimator="resample")
 _BRAX_HALFCHEETAH = dict(
+    **_BRAX_LOSS,
     num_envs=2048, batch_size=512, unroll_length=20, num_minibatches=32, update_epochs=8,
     discounting=0.95, learning_rate=3e-4, entropy_cost=1e-3, reward_scaling=1.0,
     normalize_observations=True, policy_hidden=(32, 32, 32, 32), value_hidden=(256,) * 5,
@@ -52,6 +61,9 @@ PRESETS: Dict[str, Dict[str, Any]] = {
 # (mujoco_playground/config/dm_control_suite_params.py, brax_ppo_config): unroll 30,
 # 32 minibatches, 16 epochs, discount 0.995 (0.95 for FingerSpin), lr 1e-3, entropy 1e-2,
 # reward scaling 10, 2048 envs, batch 1024; Brax's optimiser as above (it sets no max_grad_norm).
+# These keep our own loss (TrainConfig's defaults), not _BRAX_LOSS: on the CPU cartpole
+# check (this preset scaled to 256 envs, 2 seeds, 5.9M steps) ours reached 430 and Brax's
+# loss 255 (ppo_vs_brax.md, session 8), and the shipped cartpole pool was made with ours.
 _PLAYGROUND_DMC = dict(
     num_envs=2048, batch_size=1024, unroll_length=30, num_minibatches=32, update_epochs=16,
     discounting=0.995, learning_rate=1e-3, entropy_cost=1e-2, reward_scaling=10.0,

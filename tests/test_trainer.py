@@ -146,6 +146,20 @@ def test_gradient_clipping_is_optional_and_brax_presets_turn_it_off():
                            np.asarray(runs[1e-3]["train/value_loss"]))
 
 
+def test_mujoco_presets_use_braxs_loss_and_dm_control_presets_ours():
+    # The settings with which our PPO reached Brax's halfcheetah reference (ppo_vs_brax.md).
+    brax_loss = dict(policy_init_scale=1.0, advantage_estimator="brax", gae_per_minibatch=True,
+                     entropy_estimator="resample")
+    defaults = {k: getattr(TrainConfig(), k) for k in brax_loss}
+    assert defaults != brax_loss
+    for env in ("halfcheetah", "halfcheetah_sparse", "hopper", "walker2d", "walker2d_sparse",
+                "swimmer", "reacher"):
+        assert {k: preset(env)[k] for k in brax_loss} == brax_loss, env
+        TrainConfig(**{**preset(env), "env": env})  # the preset is a valid config
+    for env in ("cartpole_swingup", "cartpole_swingup_sparse", "finger_spin", "maze"):
+        assert not set(brax_loss) & set(preset(env)), env
+
+
 def _one_learn(**overrides):
     """The param leaves after one rollout and one learn step on the maze."""
     config = small_config(env="maze", **overrides)
