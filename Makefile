@@ -21,8 +21,14 @@ ARGS ?= --seeds 3
 train: $(STAMP)
 	$(BIN)/python -m agpo_jax.train $(ARGS)
 
+# Tests run in TEST_WORKERS processes (pytest-xdist): most of the suite's time is XLA
+# compiles, which use one core each, so 2 workers on CI's 2 cores take the suite from
+# about 16 to about 9 minutes (experiments/results/cpu_measurements.md, session 9).
+# They share one compilation cache (tests/conftest.py). TEST_WORKERS=0 runs it in one process.
+TEST_WORKERS ?= 2
+
 test: $(STAMP)
-	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) $(PYTEST_ARGS)
 
 test-gpu: $(STAMP)
 	$(BIN)/python -m pytest -q -m gpu

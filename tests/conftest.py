@@ -8,7 +8,9 @@ os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 # One persistent compilation cache per test session, fresh each time (so nothing stale
 # carries over from another checkout). Many tests, and the CLI and script subprocesses
 # they start (which inherit the variable), compile the same small maze programs; on a
-# 2-core CI machine each compile costs 5-10 s, and a hit costs about 1 s.
+# 2-core CI machine each compile costs 5-10 s, and a hit costs about 1 s. Under pytest-xdist
+# (`make test` runs 2 workers) the controller loads this file first, so its workers inherit
+# the variable and share the one cache; only the controller removes it.
 _OWN_CACHE = "JAX_COMPILATION_CACHE_DIR" not in os.environ
 if _OWN_CACHE:
     os.environ["JAX_COMPILATION_CACHE_DIR"] = tempfile.mkdtemp(prefix="agpo-jax-cache-")
