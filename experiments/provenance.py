@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 
@@ -25,7 +26,6 @@ def commit() -> str:
 def write_json(path: str, record) -> None:
     """Writes a results record atomically (a temporary file, then a rename), so that a run
     cut off mid-write leaves the previous record whole."""
-    import json
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with open(path + ".tmp", "w") as f:
         json.dump(record, f, indent=1)
