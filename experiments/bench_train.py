@@ -112,6 +112,7 @@ def row_ours(env_name, steps, tiny, method, detector="iforest", seeds=1):
 
     config = _config(env_name, steps, tiny, method=method, detector=detector)
     trainer, demo_note = _build(config)
+    _stage(f"{method}/{detector} x {seeds} seed(s): trainer built")
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
     hparams = config.hparams()
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
@@ -126,14 +127,23 @@ def row_ours(env_name, steps, tiny, method, detector="iforest", seeds=1):
     elapsed = time.time() - t
     # The chunk ends with one eval; Brax's training/sps leaves its evals out, so time the
     # eval alone too and report the training rate without it.
-    evaluate = jax.jit(jax.vmap(trainer.pieces["evaluate"]))
-    eval_s = _best_time(lambda: evaluate(state), repeats=1)
+    _stage(f"chunk done in {elapsed:.1f} s after a {compile_time:.1f} s compile")
+    evaluate = jax.jit(jax.vmap(trainer.pieces["evaluate"])).lower(state).compile()
+    t = time.time()  # compiled apart, so one timed call is enough
+    jax.block_until_ready(evaluate(state))
+    eval_s = time.time() - t
+    _stage(f"eval alone {eval_s:.1f} s")
     steps = seeds * config.steps_per_eval
     return {"steps_per_s": steps / elapsed, "compile_s": compile_time,
             "train_steps_per_s": steps / max(elapsed - eval_s, 1e-9), "eval_s": eval_s,
             "envs": config.num_envs, "seeds": seeds, "wall_s": elapsed,
             "env_steps_per_seed": config.steps_per_eval,
             "eval_return": float(metrics["eval/task_return"].mean()), "demos": demo_note}
+
+
+def _stage(message):
+    """A timestamped line on stderr, so that a row cut off by --row-timeout shows where."""
+    print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
 
 
 def _best_time(fn, repeats=3):
@@ -186,8 +196,10 @@ def row_brax(env_name, steps, tiny):
 
     def progress(step, metrics):
         times.append((step, time.time(), dict(metrics)))
+        _stage(f"brax_ppo: progress at step {step}")
 
     t0 = time.time()
+    _stage("brax_ppo: starting")
     # num_evals=3: two training epochs; the second one is free of compilation.
     brax_ppo_train(config, 3, progress)
     last = times[-1][2]
@@ -281,8 +293,9 @@ def main():
             proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.row_timeout)
             stdout, stderr, failed = proc.stdout, proc.stderr, proc.returncode != 0
         except subprocess.TimeoutExpired as timeout:
-            stdout, stderr, failed = timeout.stdout or "", f"timed out after {args.row_timeout} s", True
-            stdout = stdout.decode() if isinstance(stdout, bytes) else stdout
+            stdout, partial = (x.decode() if isinstance(x, bytes) else (x or "")
+                               for x in (timeout.stdout, timeout.stderr))
+            stderr, failed = partial + f"\ntimed out after {args.row_timeout} s", True
         if args.log_dir:
             os.makedirs(args.log_dir, exist_ok=True)
             with open(os.path.join(args.log_dir, f"{name}.log"), "w") as f:
