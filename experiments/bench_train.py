@@ -289,13 +289,7 @@ def main():
         cmd = [sys.executable, __file__, "--row", name, "--env", args.env, "--steps", str(args.steps)]
         cmd += ["--tiny"] if args.tiny else []
         cmd += [f"--set={item}" for item in args.set]
-        try:
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=args.row_timeout)
-            stdout, stderr, failed = proc.stdout, proc.stderr, proc.returncode != 0
-        except subprocess.TimeoutExpired as timeout:
-            stdout, partial = (x.decode() if isinstance(x, bytes) else (x or "")
-                               for x in (timeout.stdout, timeout.stderr))
-            stderr, failed = partial + f"\ntimed out after {args.row_timeout} s", True
+        stdout, stderr, failed = run_child(cmd, args.row_timeout)
         if args.log_dir:
             os.makedirs(args.log_dir, exist_ok=True)
             with open(os.path.join(args.log_dir, f"{name}.log"), "w") as f:
@@ -308,6 +302,18 @@ def main():
         print(name, json.dumps(results[name]), flush=True)
         _write(results, args, device)  # after every row, so that a cut-off run keeps what it measured
     return results
+
+
+def run_child(cmd, timeout):
+    """(stdout, stderr, failed) of a row's process. One cut off at `timeout` seconds keeps
+    what it printed, its stage lines included, so that its log shows where the time went."""
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        return proc.stdout, proc.stderr, proc.returncode != 0
+    except subprocess.TimeoutExpired as cut:
+        stdout, stderr = (x.decode() if isinstance(x, bytes) else (x or "")
+                          for x in (cut.stdout, cut.stderr))
+        return stdout, stderr + f"\ntimed out after {timeout} s", True
 
 
 def _write(results, args, device):

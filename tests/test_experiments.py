@@ -42,6 +42,21 @@ def test_bench_train_tiny_runs(tmp_path):
     assert "ms per update: rollout" in table
 
 
+def test_bench_train_row_cut_off_keeps_where_it_was():
+    """Session 9 lost two GPU rows to --row-timeout with no clue where the time went: a row
+    cut off must keep the stage lines it printed before the cut."""
+    import bench_train
+
+    child = [sys.executable, "-c", "import sys, time; print('[t] trainer built', file=sys.stderr, "
+             "flush=True); print('partial', flush=True); time.sleep(60)"]
+    stdout, stderr, failed = bench_train.run_child(child, 3)
+    assert failed
+    assert "partial" in stdout
+    assert [l for l in stderr.splitlines() if l] == ["[t] trainer built", "timed out after 3 s"]
+    stdout, stderr, failed = bench_train.run_child([sys.executable, "-c", "print('RESULT {}')"], 30)
+    assert (stdout.strip(), failed) == ("RESULT {}", False)
+
+
 def test_bench_detectors_tiny_runs(tmp_path):
     out = tmp_path / "det.md"
     proc = subprocess.run([sys.executable, os.path.join(ROOT, "experiments", "bench_detectors.py"),
