@@ -128,10 +128,7 @@ def row_ours(env_name, steps, tiny, method, detector="iforest", seeds=1):
     # The chunk ends with one eval; Brax's training/sps leaves its evals out, so time the
     # eval alone too and report the training rate without it.
     _stage(f"chunk done in {elapsed:.1f} s after a {compile_time:.1f} s compile")
-    evaluate = jax.jit(jax.vmap(trainer.pieces["evaluate"])).lower(state).compile()
-    t = time.time()  # compiled apart, so one timed call is enough
-    jax.block_until_ready(evaluate(state))
-    eval_s = time.time() - t
+    eval_s = _time_once(jax.jit(jax.vmap(trainer.pieces["evaluate"])), state)
     _stage(f"eval alone {eval_s:.1f} s")
     steps = seeds * config.steps_per_eval
     return {"steps_per_s": steps / elapsed, "compile_s": compile_time,
@@ -144,6 +141,16 @@ def row_ours(env_name, steps, tiny, method, detector="iforest", seeds=1):
 def _stage(message):
     """A timestamped line on stderr, so that a row cut off by --row-timeout shows where."""
     print(f"[{time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
+
+
+def _time_once(jitted, *args):
+    """Seconds of one call of `jitted`, compiled apart first: for the eval, a thousand
+    sequential env steps, too long to run more than once per row."""
+    import jax
+    compiled = jitted.lower(*args).compile()
+    t = time.time()
+    jax.block_until_ready(compiled(*args))
+    return time.time() - t
 
 
 def _best_time(fn, repeats=3):
@@ -178,8 +185,7 @@ def row_pieces(env_name, steps, tiny, method, detector="iforest"):
     insert = state.replace(update_step=jnp.asarray(0, jnp.int32))
     seconds["bonus_update"] = ((every - 1) * _best_time(lambda: pieces["bonus_update"](insert, data))
                                + _best_time(lambda: pieces["bonus_update"](refit, data))) / every
-    eval_s = _best_time(lambda: pieces["evaluate"](state), repeats=1)
-    seconds["evaluate"] = eval_s / config.updates_per_eval  # one eval per chunk
+    seconds["evaluate"] = _time_once(pieces["evaluate"], state) / config.updates_per_eval  # one eval per chunk
     total = sum(seconds.values())
     return {"steps_per_s": config.steps_per_update / total, "compile_s": None,
             "envs": config.num_envs, "seeds": 1,
