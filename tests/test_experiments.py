@@ -175,6 +175,49 @@ def test_fig5_cell_resumes_across_calls(tmp_path):
     assert not (tmp_path / "cell").exists()  # the finished cell leaves no progress behind
 
 
+def test_fig5_batched_evals_match_evaluating_after_each_chunk(tmp_path):
+    """Evals run two at a time (the last batch padded) give the numbers of trainer.chunk."""
+    import jax
+    import numpy as np
+    import fig5
+    from agpo_jax.config import parse_assignments
+    from agpo_jax.methods import build
+
+    argv = ["--task", "maze", "--method", "agpo-iforest", "--seeds", "2", "--steps", "480",
+            "--results", str(tmp_path), "--progress", "none", "--eval-group", "2"] + TINY
+    argv += ["--set", "num_evals=3"]
+    record = fig5.main(argv)
+    assert record["eval_group"] == 2 and len(record["task_return"]) == 3
+    config = fig5.cell_config("maze", "agpo-iforest", 480,
+                              parse_assignments(TINY[1::2] + ["num_evals=3"]))
+    trainer = build(config)
+    hparams = config.hparams()
+    state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(
+        jax.random.split(jax.random.PRNGKey(config.seed), 2), hparams)
+    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)))
+    for i in range(3):
+        state, metrics = chunk(state, hparams)
+        assert record["steps"][i] == int(metrics["env_steps"][0])
+        np.testing.assert_allclose(record["task_return"][i], metrics["eval/task_return"],
+                                   rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(record["episode_return"][i], metrics["eval/episode_return"],
+                                   rtol=1e-5, atol=1e-5)
+    with pytest.raises(ValueError, match="eval_group=4"):
+        fig5.run_cell("maze", "ppo", 1, 480, parse_assignments(TINY[1::2]), str(tmp_path),
+                      eval_group=4)
+
+
+def test_fig5_auto_eval_group_divides_the_evals_within_the_rollout():
+    import fig5
+    halfcheetah = fig5.cell_config("halfcheetah", "ppo", 20_000_000, {})
+    assert fig5.auto_eval_group(halfcheetah) == 10  # 2048 envs // 128 = 16; 20's divisors
+    cartpole = fig5.cell_config("cartpole_swingup_sparse", "ppo", 20_000_000, {})
+    assert fig5.auto_eval_group(cartpole) == 10
+    tiny = fig5.cell_config("maze", "ppo", 480, {"num_envs": 4, "num_eval_envs": 4,
+                                                 "batch_size": 4, "num_minibatches": 1})
+    assert fig5.auto_eval_group(tiny) == 1
+
+
 def test_progress_round_trip_keeps_all_but_the_env_states(tmp_path, monkeypatch):
     import jax
     import numpy as np

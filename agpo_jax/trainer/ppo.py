@@ -8,7 +8,10 @@
 `trainer.chunk(state, hparams)` runs `config.updates_per_eval` updates and one
 evaluation; the CLI drives it from a short Python loop for progress, CSV rows
 and checkpoints. `train` is `init` followed by a scan of `chunk`, so both paths
-give the same numbers.
+give the same numbers. `chunk` is `advance` (the updates, and an `EvalSnapshot` of
+what the evaluation needs) followed by `evaluate(snapshot)`: a caller may keep the
+snapshots and evaluate several in one batch later (experiments/fig5.py does), which
+gives the same numbers in fewer sequential env steps.
 
 One loop level per function: `_env_step` (one step of B envs), `_rollout`
 (U unrolls of T steps), `_update_minibatch`, `_update_epoch`, `_update_step`.
@@ -60,12 +63,25 @@ class TrainState:
     episode_return: jax.Array       # [B] running task return of each env
 
 
+class EvalSnapshot(NamedTuple):
+    """What one evaluation needs: the policy and normaliser it scores, and its key."""
+
+    policy_params: Any
+    obs_stats: normalizer.RunningStats
+    key: jax.Array
+
+
 class Trainer(NamedTuple):
     init: Callable[[jax.Array, HParams], TrainState]
     chunk: Callable[[TrainState, HParams], tuple]
+    # chunk(state, hparams) == evaluate(snapshot) merged into advance's metrics, where
+    # (state, metrics, snapshot) = advance(state, hparams).
+    advance: Callable[[TrainState, HParams], tuple]
+    evaluate: Callable[[EvalSnapshot], Dict[str, jax.Array]]
     train: Callable[[jax.Array, HParams], tuple]
     policy_apply: Callable[[Any, jax.Array], jax.Array]
     config: TrainConfig
+    episode_length: int             # the eval's (and the training envs' time limit)
     # The compiled pieces of one update, apart, for profiling (experiments/bench_train.py):
     # rollout(state) -> data; bonus_update(state, data); learn(state, data, hparams);
     # evaluate(state). `chunk` composes the same functions.
@@ -274,11 +290,11 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
                               episode_return=episode_return)
         return state, metrics
 
-    def _evaluate(params, obs_stats, key):
+    def _evaluate(policy_params, obs_stats, key):
         """Deterministic episodes on num_eval_envs fresh envs, inside the program."""
         env_state = eval_env.reset(jax.random.split(key, config.num_eval_envs))
         zeros = jnp.zeros(config.num_eval_envs)
-        policy = make_policy(params["policy"], obs_stats)
+        policy = make_policy(policy_params, obs_stats)
 
         def step(carry, _):
             env_state, ret, task_ret, length, alive = carry
@@ -316,8 +332,8 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
                           env_steps=jnp.asarray(num_envs * unroll, jnp.int32),
                           episode_return=episode_return)
 
-    def chunk(state: TrainState, hparams: HParams):
-        """updates_per_eval updates, then one evaluation. Metrics: per-update means + eval."""
+    def advance(state: TrainState, hparams: HParams):
+        """updates_per_eval updates. Returns (state, per-update mean metrics, EvalSnapshot)."""
         state, metrics = jax.lax.scan(lambda s, _: _update_step(s, hparams), state, None,
                                       length=config.updates_per_eval)
         episodes = metrics["train/episodes"].sum()
@@ -328,9 +344,18 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         metrics["train/episode_return"] = jnp.where(episodes > 0, returns / jnp.maximum(episodes, 1.0),
                                                     jnp.nan)
         key, key_eval = jax.random.split(state.key)
-        metrics.update(_evaluate(state.params, state.obs_stats, key_eval))
         metrics["env_steps"] = state.env_steps
-        return state.replace(key=key), metrics
+        snapshot = EvalSnapshot(state.params["policy"], state.obs_stats, key_eval)
+        return state.replace(key=key), metrics, snapshot
+
+    def evaluate(snapshot: EvalSnapshot) -> Dict[str, jax.Array]:
+        return _evaluate(snapshot.policy_params, snapshot.obs_stats, snapshot.key)
+
+    def chunk(state: TrainState, hparams: HParams):
+        """updates_per_eval updates, then one evaluation. Metrics: per-update means + eval."""
+        state, metrics, snapshot = advance(state, hparams)
+        metrics.update(evaluate(snapshot))
+        return state, metrics
 
     def train(key: jax.Array, hparams: HParams):
         """The whole run. Returns (final state, metrics with a leading [num_evals] axis)."""
@@ -349,9 +374,10 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         return _learn(state.params, state.opt_state, state.obs_stats, data, hparams, state.key)
 
     def evaluate_piece(state: TrainState):
-        return _evaluate(state.params, state.obs_stats, state.key)
+        return _evaluate(state.params["policy"], state.obs_stats, state.key)
 
     pieces = {"rollout": rollout_piece, "bonus_update": bonus_piece, "learn": learn_piece,
               "evaluate": evaluate_piece}
-    return Trainer(init=init, chunk=chunk, train=train, policy_apply=policy_net.apply,
-                   config=config, pieces=pieces)
+    return Trainer(init=init, chunk=chunk, advance=advance, evaluate=evaluate, train=train,
+                   policy_apply=policy_net.apply, config=config,
+                   episode_length=episode_length, pieces=pieces)
