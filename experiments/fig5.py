@@ -76,26 +76,12 @@ def cell_config(task: str, method: str, steps: int, overrides: dict):
                           **method_fields(method)})
 
 
-def auto_eval_group(config) -> int:
-    """How many evaluations to run in one batch: the largest divisor of num_evals whose
-    envs (group x num_eval_envs per program) are no more than the rollout's num_envs.
-
-    An eval is episode_length sequential steps of a small batch, which on a GPU costs
-    nearly as much as a step of a large one: halfcheetah's 20 evals took about 13 s each
-    on an H100 (bench_train.md, run 1), half a 5-seed cell's time. Ten of them batched
-    make one program of the same length. Keeping the batch within the rollout's bounds
-    its time by the chunk's (the time budget relies on it)."""
-    cap = max(1, config.num_envs // config.num_eval_envs)
-    return max(d for d in range(1, config.num_evals + 1)
-               if config.num_evals % d == 0 and d <= cap)
-
-
 def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_budget=None,
              progress_dir=None, t_start=None, eval_group=0):
     """One vmapped program: `seeds` seeds, or with `betas`, every beta x `seeds` seeds.
 
     It runs chunk by chunk (`config.updates_per_eval` updates) and evaluates the chunks'
-    policies `eval_group` at a time (0: auto_eval_group), with the keys and numbers that
+    policies `eval_group` at a time (0: eval_queue.auto_group), with the keys and numbers that
     evaluating each after its chunk would give. With `progress_dir`, it saves its progress
     after every chunk (experiments/progress.py), the policies not yet evaluated included,
     and resumes from it; with `time_budget` (seconds since `t_start`), it stops before a
@@ -107,12 +93,12 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
 
     import progress
     from agpo_jax.methods import build
+    from eval_queue import EvalQueue, auto_group, check_group
 
     t_start = time.time() if t_start is None else t_start
     config = cell_config(task, method, steps, overrides)
-    group = eval_group or auto_eval_group(config)
-    if not 1 <= group <= config.num_evals:
-        raise ValueError(f"eval_group={group}: give 1 to num_evals ({config.num_evals})")
+    group = eval_group or auto_group(config)
+    check_group(group, config.num_evals)  # before any compile
     trainer = build(config)
     keys = jax.random.split(jax.random.PRNGKey(config.seed), seeds)
     hparams = config.hparams()
@@ -127,62 +113,25 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     state = jax.jit(jax.vmap(trainer.init, in_axes=in_axes))(keys, hparams)
     advance_fn = jax.vmap(trainer.advance, in_axes=in_axes)
     advance = jax.jit(advance_fn).lower(state, hparams).compile()
-    # The evaluations wait in `pending` and run `group` at a time: [group, programs] envs of
-    # num_eval_envs each, in one program of episode_length steps (see auto_eval_group).
-    snapshot_shape = jax.eval_shape(advance_fn, state, hparams)[2]
-    template = jax.tree.map(lambda s: jnp.zeros((group,) + s.shape, s.dtype), snapshot_shape)
-    evaluate = jax.jit(jax.vmap(jax.vmap(trainer.evaluate))).lower(template).compile()
+    queue = EvalQueue(trainer, advance_fn, state, hparams, group)
     compile_s = time.time() - t0
-    meta = dict(rows=[], pending_steps=[], compile_s=0.0, train_s=0.0, eval_s=0.0, calls=0)
-    pending = []  # [(env step, snapshot with leading [programs])]
+    meta = dict(rows=[], compile_s=0.0, train_s=0.0, eval_s=0.0, calls=0)
     if progress.exists(progress_dir):
-        state, extras, meta = progress.load(progress_dir, state, {"pending": template})
-        meta.setdefault("pending_steps", [])
+        state, extras, meta = progress.load(progress_dir, state, queue.templates())
+        queue.restore(extras, meta)
         meta.setdefault("eval_s", 0.0)
-        pending = [(step, jax.tree.map(lambda x, i=i: x[i], extras["pending"]))
-                   for i, step in enumerate(meta["pending_steps"])]
-        print(f"resumed {progress_dir} at eval {len(meta['rows']) + len(pending)} of "
-              f"{config.num_evals} ({len(pending)} not yet evaluated)")
+        print(f"resumed {progress_dir} at chunk {len(meta['rows']) + len(queue.pending)} of "
+              f"{config.num_evals} ({len(queue.pending)} not yet evaluated)")
     meta["calls"] += 1
     meta["compile_s"] += compile_s
-    # Until a flush has been timed, bound it by the chunk's time: a flush steps at most as
-    # many envs as a rollout does (auto_eval_group), for episode_length steps against the
-    # chunk's sequential steps.
-    sequential = config.updates_per_eval * config.unrolls_per_update * config.unroll_length
     last_chunk_s = 0.0
-
-    def flush():
-        t = time.time()
-        padded = [snap for _, snap in pending] + [pending[-1][1]] * (group - len(pending))
-        metrics = jax.device_get(evaluate(jax.tree.map(lambda *xs: jnp.stack(xs), *padded)))
-        flush_s = time.time() - t
-        meta["eval_s"] += flush_s
-        meta["flush_s"] = max(meta.get("flush_s", 0.0), flush_s)
-        for i, (step, _) in enumerate(pending):
-            meta["rows"].append(dict(
-                step=step, task_return=np.asarray(metrics["eval/task_return"][i]).tolist(),
-                episode_return=np.asarray(metrics["eval/episode_return"][i]).tolist()))
-            print(f"eval {len(meta['rows'])}/{config.num_evals}: step {step:,}, mean return "
-                  f"{np.mean(meta['rows'][-1]['task_return']):.1f}", flush=True)
-        print(f"  ({len(pending)} evals in {flush_s:.1f} s)", flush=True)
-        pending.clear()
-
-    def save():
-        if progress_dir:
-            meta["pending_steps"] = [step for step, _ in pending]
-            padded = [snap for _, snap in pending] or [jax.tree.map(lambda x: x[0], template)]
-            padded += [padded[-1]] * (group - len(padded))
-            stacked = jax.tree.map(lambda *xs: jnp.stack(xs), *padded)
-            progress.save(progress_dir, state, meta, {"pending": stacked}, compact=True)
-
-    while len(meta["rows"]) + len(pending) < config.num_evals:
-        evals_after = len(meta["rows"]) + len(pending) + 1
-        flushes_next = len(pending) + 1 == group or evals_after == config.num_evals
-        flush_cost = meta.get("flush_s", last_chunk_s * trainer.episode_length / sequential)
-        if last_chunk_s and progress.out_of_time(
-                t_start, last_chunk_s + (flush_cost if flushes_next else 0.0), time_budget):
-            print(f"stopping after chunk {evals_after - 1} of {config.num_evals}: the time "
-                  f"budget of {time_budget:.0f} s is near; run the same command again (carrying "
+    while len(meta["rows"]) + len(queue.pending) < config.num_evals:
+        done = len(meta["rows"]) + len(queue.pending)
+        flushes_next = len(queue.pending) + 1 == group or done + 1 == config.num_evals
+        needed = last_chunk_s + (queue.estimate(last_chunk_s) if flushes_next else 0.0)
+        if last_chunk_s and progress.out_of_time(t_start, needed, time_budget):
+            print(f"stopping after chunk {done} of {config.num_evals}: the time budget of "
+                  f"{time_budget:.0f} s is near; run the same command again (carrying "
                   f"{progress_dir}) to go on")
             return None
         t = time.time()
@@ -190,12 +139,22 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
         step = int(np.asarray(jax.device_get(metrics["env_steps"]))[0])
         last_chunk_s = time.time() - t
         meta["train_s"] += last_chunk_s
-        pending.append((step, snapshot))
-        print(f"chunk {evals_after}/{config.num_evals}: step {step:,} ({last_chunk_s:.1f} s)",
+        queue.add(step, snapshot)
+        print(f"chunk {done + 1}/{config.num_evals}: step {step:,} ({last_chunk_s:.1f} s)",
               flush=True)
         if flushes_next:
-            flush()
-        save()
+            t = time.time()
+            for step, evals in queue.flush():
+                meta["rows"].append(dict(step=step, task_return=evals["eval/task_return"].tolist(),
+                                         episode_return=evals["eval/episode_return"].tolist()))
+                print(f"eval {len(meta['rows'])}/{config.num_evals}: step {step:,}, mean return "
+                      f"{np.mean(meta['rows'][-1]['task_return']):.1f}", flush=True)
+            meta["eval_s"] += time.time() - t
+            print(f"  (a batch of evals in {time.time() - t:.1f} s)", flush=True)
+        if progress_dir:
+            extras, queue_meta = queue.saved()
+            meta.update(queue_meta)
+            progress.save(progress_dir, state, meta, extras, compact=True)
     rows = meta["rows"]
     final = np.asarray(rows[-1]["task_return"])
     record = {
@@ -276,7 +235,8 @@ def main(argv=None):
                              "keeps nothing)")
     parser.add_argument("--eval-group", type=int, default=0, metavar="N",
                         help="evaluate N chunks' policies in one batch (default: the largest "
-                             "divisor of num_evals with N x num_eval_envs <= num_envs)")
+                             "divisor of num_evals with N x num_eval_envs <= num_envs; see "
+                             "experiments/eval_queue.py)")
     parser.add_argument("--list", action="store_true")
     parser.add_argument("--plot", action="store_true")
     args = parser.parse_args(argv)

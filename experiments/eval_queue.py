@@ -1,0 +1,106 @@
+"""Evaluations in batches: the chunks' policies wait, then run `group` at a time.
+
+An evaluation is `episode_length` sequential steps of `num_eval_envs` envs. On a GPU a
+step of a small batch costs nearly as much as a step of a large one, so evaluating after
+every chunk is slow: halfcheetah's 20 evals took about 13 s each on an H100
+(results/bench_train.md, run 1), half the time of a 5-seed Fig. 5 cell. `trainer.advance`
+returns what an evaluation needs (`EvalSnapshot`: policy, normaliser, key), so the
+harness keeps the snapshots and evaluates `group` of them in one program of the same
+length, with the numbers `trainer.chunk` would have given.
+
+    queue = EvalQueue(trainer, advance_fn, state, hparams, group)
+    state, metrics, snapshot = advance(state, hparams)
+    queue.add(step, snapshot)
+    if queue.full():
+        for step, evals in queue.flush(): ...
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Dict, List, Tuple
+
+import numpy as np
+
+
+def auto_group(config) -> int:
+    """The largest divisor of num_evals whose envs (group x num_eval_envs per program) are
+    no more than the rollout's num_envs, so that a batch of evals costs no more per step
+    than a rollout does (`EvalQueue.estimate` relies on it)."""
+    cap = max(1, config.num_envs // config.num_eval_envs)
+    return max(d for d in range(1, config.num_evals + 1) if config.num_evals % d == 0 and d <= cap)
+
+
+def check_group(group: int, num_evals: int) -> None:
+    if not 1 <= group <= num_evals:
+        raise ValueError(f"eval group {group}: give 1 to num_evals ({num_evals})")
+
+
+class EvalQueue:
+    """Snapshots waiting for evaluation, and the compiled program that evaluates `group`."""
+
+    def __init__(self, trainer, advance_fn, state, hparams, group: int):
+        import jax
+        import jax.numpy as jnp
+
+        config = trainer.config
+        check_group(group, config.num_evals)
+        self.group = group
+        shape = jax.eval_shape(advance_fn, state, hparams)[2]  # EvalSnapshot, leading [programs]
+        self.template = jax.tree.map(lambda s: jnp.zeros((group,) + s.shape, s.dtype), shape)
+        self._evaluate = jax.jit(jax.vmap(jax.vmap(trainer.evaluate))).lower(self.template).compile()
+        self.pending: List[Tuple[int, Any]] = []  # (env step, snapshot)
+        self.flush_s = 0.0  # the slowest flush so far
+        self._chunk_steps = (config.updates_per_eval * config.unrolls_per_update
+                             * config.unroll_length)
+        self._episode_length = trainer.episode_length
+
+    def add(self, step: int, snapshot) -> None:
+        self.pending.append((int(step), snapshot))
+
+    def full(self) -> bool:
+        return len(self.pending) == self.group
+
+    def estimate(self, chunk_s: float) -> float:
+        """Seconds a flush will take: the slowest one timed, or until then a bound from a
+        chunk's time (episode_length steps against the chunk's sequential steps, on no more
+        envs than a rollout steps)."""
+        return self.flush_s or chunk_s * self._episode_length / self._chunk_steps
+
+    def _stack(self):
+        import jax
+        import jax.numpy as jnp
+
+        snaps = [snap for _, snap in self.pending] or [jax.tree.map(lambda x: x[0], self.template)]
+        snaps += [snaps[-1]] * (self.group - len(snaps))  # pad to the compiled size
+        return jax.tree.map(lambda *xs: jnp.stack(xs), *snaps)
+
+    def flush(self) -> List[Tuple[int, Dict[str, np.ndarray]]]:
+        """Evaluates the pending snapshots: [(step, {metric: [programs]})], oldest first."""
+        import jax
+
+        if not self.pending:
+            return []
+        t = time.time()
+        metrics = jax.device_get(self._evaluate(self._stack()))
+        self.flush_s = max(self.flush_s, time.time() - t)
+        out = [(step, {k: np.asarray(v[i]) for k, v in metrics.items()})
+               for i, (step, _) in enumerate(self.pending)]
+        self.pending.clear()
+        return out
+
+    # Saving with experiments/progress.py: the stack as an extra, the steps in the metadata.
+    def saved(self) -> Tuple[Dict[str, Any], dict]:
+        return {"eval_queue": self._stack()}, {"pending_steps": [s for s, _ in self.pending],
+                                               "flush_s": self.flush_s}
+
+    def templates(self) -> Dict[str, Any]:
+        return {"eval_queue": self.template}
+
+    def restore(self, extras: Dict[str, Any], meta: dict) -> None:
+        import jax
+
+        stack = extras["eval_queue"]
+        self.pending = [(step, jax.tree.map(lambda x, i=i: x[i], stack))
+                        for i, step in enumerate(meta.get("pending_steps", []))]
+        self.flush_s = meta.get("flush_s", 0.0)
