@@ -20,7 +20,8 @@ For one dense task it:
   5. reloads each source from the written file, rolls out fresh episodes and compares
      their mean return with the recorded one (the reload check).
 
-Training writes the folder `<task>_progress` after every eval (experiments/progress.py).
+Training writes the folder `<task>_progress` after every chunk (experiments/progress.py);
+the evals run in batches (experiments/eval_queue.py).
 With `--time-budget` and `--train-only`, a call that runs out of time stops there, and
 the next call with the same `--out` (the folder carried back) goes on from it, so a long
 run can span several device calls.
@@ -68,58 +69,91 @@ def choose_sources(eval_returns: np.ndarray, fractions=FRACTIONS):
     return [(e, s) for _, e, s in chosen]
 
 
-def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path):
+def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path, eval_group=0,
+                    train_only=False):
     """PPO with `seeds` vmapped seeds; keeps host copies of each eval's policies.
 
-    After every eval it writes the folder `progress_path` (all but the env states; see
-    experiments/progress.py). A later call resumes from it with freshly reset envs."""
+    The evals run `eval_group` at a time (0: eval_queue.auto_group), with the numbers an
+    eval after each chunk would give. After every chunk it writes the folder
+    `progress_path` (all but the env states, the policies not yet evaluated included; see
+    experiments/progress.py). A later call resumes from it with freshly reset envs. A call
+    that runs out of time evaluates what is pending before it returns, unless `train_only`
+    (the next call will)."""
     import jax
 
     import progress
+    from eval_queue import EvalQueue, auto_group, check_group
 
     from agpo_jax.methods import build
 
+    group = eval_group or auto_group(config)
+    check_group(group, config.num_evals)  # before any compile
     trainer = build(config, env=env)
     hparams = config.hparams()
     keys = jax.random.split(jax.random.PRNGKey(config.seed), seeds)
     t0 = time.time()
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
     state = init(keys, hparams)
-    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None))).lower(state, hparams).compile()
+    advance_fn = jax.vmap(trainer.advance, in_axes=(0, None))
+    advance = jax.jit(advance_fn).lower(state, hparams).compile()
+    queue = EvalQueue(trainer, advance_fn, state, hparams, group)
     jax.block_until_ready(state)
     compile_s = time.time() - t0
-    snapshots, rows, train_s, last_chunk_s, resumed = [], [], 0.0, 0.0, False
+    # snapshots[i] and times[i] (train seconds so far) for every chunk run; rows for the
+    # evaluated ones: [env steps, train seconds, return per seed].
+    snapshots, times, rows, train_s, last_chunk_s, resumed = [], [], [], 0.0, 0.0, False
     if progress.exists(progress_path):
         template = (state.params["policy"], state.obs_stats)
         saved = progress.read_meta(progress_path)
-        state, extras, meta = progress.load(progress_path, state,
-                                            {"snapshots": [template] * saved["evals"]})
+        state, extras, meta = progress.load(
+            progress_path, state, {"snapshots": [template] * saved["evals"], **queue.templates()})
+        queue.restore(extras, meta)
         snapshots = extras["snapshots"]
         rows, train_s, resumed = meta["rows"], meta["train_s"], True
+        times = meta.get("times", [row[1] for row in rows])
         compile_s = meta["compile_s"]  # the first call's; this call's is logged
-        log(f"resumed from {progress_path} at eval {len(rows)} ({rows[-1][0]:,} steps per seed); "
-            f"envs reset")
+        log(f"resumed from {progress_path} at chunk {len(snapshots)} ({len(queue.pending)} not "
+            f"yet evaluated); envs reset")
     log(f"compiled in {time.time() - t0:.1f} s; {config.num_evals} evals of "
-        f"{config.steps_per_eval:,} steps per seed, {seeds} seeds x {config.num_envs} envs")
-    for index in range(len(rows), config.num_evals):
-        if progress.out_of_time(t_start, last_chunk_s, time_budget):
-            log(f"stopping training after {index} evals: the time budget of {time_budget} s is near")
+        f"{config.steps_per_eval:,} steps per seed, {seeds} seeds x {config.num_envs} envs; "
+        f"evals {group} at a time")
+
+    def flush():
+        for step, evals in queue.flush():
+            returns = evals["eval/task_return"]
+            rows.append([step, round(times[len(rows)], 2)] + [round(float(r), 3) for r in returns])
+            log(f"step {step:>11,}  {seeds * step / max(times[len(rows) - 1], 1e-9):>10,.0f} "
+                f"steps/s  eval {' '.join(f'{r:9.1f}' for r in returns)}  mean {returns.mean():9.1f}")
+
+    def save():
+        extras, queue_meta = queue.saved()
+        progress.save(progress_path, state,
+                      dict(rows=rows, compile_s=compile_s, train_s=train_s, evals=len(snapshots),
+                           times=times, **queue_meta),
+                      {"snapshots": snapshots, **extras})
+
+    for index in range(len(snapshots), config.num_evals):
+        flushes_next = len(queue.pending) + 1 == group or index + 1 == config.num_evals
+        needed = last_chunk_s + (queue.estimate(last_chunk_s) if flushes_next else 0.0)
+        if last_chunk_s and progress.out_of_time(t_start, needed, time_budget):
+            log(f"stopping training after {index} chunks: the time budget of {time_budget} s is near")
+            if not train_only and queue.pending:
+                flush()
+                save()
             break
         t = time.time()
-        state, metrics = chunk(state, hparams)
-        returns = np.asarray(jax.device_get(metrics["eval/task_return"]))
+        state, metrics, snapshot = advance(state, hparams)
+        step = int(np.asarray(jax.device_get(metrics["env_steps"]))[0])
         last_chunk_s = time.time() - t
         train_s += last_chunk_s
-        steps = int(np.asarray(metrics["env_steps"])[0])
-        snapshots.append(jax.device_get((state.params["policy"], state.obs_stats)))
-        rows.append([steps, round(train_s, 2)] + [round(float(r), 3) for r in returns])
-        progress.save(progress_path, state,
-                      dict(rows=rows, compile_s=compile_s, train_s=train_s, evals=len(snapshots)),
-                      {"snapshots": snapshots})
-        log(f"step {steps:>11,}  {seeds * steps / max(train_s, 1e-9):>10,.0f} steps/s  "
-            f"eval {' '.join(f'{r:9.1f}' for r in returns)}  mean {returns.mean():9.1f}")
+        snapshots.append(jax.device_get((snapshot.policy_params, snapshot.obs_stats)))
+        times.append(train_s)
+        queue.add(step, snapshot)
+        if flushes_next:
+            flush()
+        save()
     done = len(rows) == config.num_evals
-    return snapshots, rows, compile_s, train_s, dict(resumed=resumed, complete=done)
+    return snapshots[:len(rows)], rows, compile_s, train_s, dict(resumed=resumed, complete=done)
 
 
 def main(argv=None):
@@ -139,9 +173,15 @@ def main(argv=None):
     parser.add_argument("--rescore-episodes", type=int, default=0, metavar="N",
                         help="before choosing the sources, score every snapshot again over N "
                              "deterministic episodes (for tasks whose training evals are noisy)")
+    parser.add_argument("--eval-group", type=int, default=0, metavar="N",
+                        help="evaluate N chunks' policies in one batch (default: the largest "
+                             "divisor of --num-evals with N x num_eval_envs <= num_envs; see "
+                             "experiments/eval_queue.py)")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="config overrides, e.g. total_steps=... (recorded in the json)")
     args = parser.parse_args(argv)
+    if args.eval_group < 0:
+        parser.error(f"--eval-group {args.eval_group}: give a positive count, or 0 for auto")
     t_start = time.time()
 
     import jax
@@ -151,6 +191,7 @@ def main(argv=None):
     from agpo_jax.config import TrainConfig, parse_assignments
     from agpo_jax.demos import collect, policies
     from agpo_jax.presets import preset
+    from eval_queue import auto_group, check_group
 
     task = "maze" if args.tiny else args.task
     counts = [int(c) for c in args.counts.split(",")] if args.counts else list(demo_lib.POOL_COUNTS)
@@ -166,6 +207,10 @@ def main(argv=None):
     except ValueError as error:
         parser.error(f"--set: {error}")
     config = TrainConfig(**values)  # checked here, before any compile
+    try:
+        check_group(args.eval_group or auto_group(config), config.num_evals)
+    except ValueError as error:
+        parser.error(f"--eval-group: {error}")
     os.makedirs(args.out, exist_ok=True)
     log_file = open(os.path.join(args.out, f"{task}_make_demos.log"), "a")
 
@@ -179,10 +224,10 @@ def main(argv=None):
     env = envs.make(task, **config.env_overrides())
     snapshots, rows, compile_s, train_s, status = train_snapshots(
         config, env, args.seeds, log, args.time_budget, t_start,
-        os.path.join(args.out, f"{task}_progress"))
+        os.path.join(args.out, f"{task}_progress"), args.eval_group, args.train_only)
     if not status["complete"] and args.train_only:
-        log(f"training stopped at eval {len(rows)} of {config.num_evals}; run again with the same "
-            f"--out (carrying the folder {task}_progress) to go on")
+        log(f"training stopped before its end ({len(rows)} of {config.num_evals} evals done); run "
+            f"again with the same --out (carrying the folder {task}_progress) to go on")
         return None
     with open(os.path.join(args.out, f"{task}_train.csv"), "w", newline="") as f:
         writer = csv.writer(f)

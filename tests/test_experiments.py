@@ -160,6 +160,60 @@ def test_make_demos_resumes_training_across_calls(tmp_path):
     assert len(steps) == 4 and steps == sorted(steps) and len(set(steps)) == 4
 
 
+def test_eval_queue_gives_the_numbers_of_an_eval_after_each_chunk():
+    """On a probe whose return moves with the policy and the eval key: 5 chunks, evaluated
+    two at a time (the last batch padded), against trainer.chunk's own evals."""
+    import jax
+    import numpy as np
+    from eval_queue import EvalQueue
+
+    from agpo_jax.config import TrainConfig
+    from agpo_jax.methods import build
+
+    config = TrainConfig(env="probe_target", method="ppo", num_envs=16, batch_size=16,
+                         num_minibatches=1, unroll_length=4, update_epochs=2, num_evals=5,
+                         num_eval_envs=8, total_steps=5 * 2 * 64, learning_rate=3e-2,
+                         policy_hidden=(8,), value_hidden=(8,))
+    trainer = build(config)
+    hparams = config.hparams()
+    state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(
+        jax.random.split(jax.random.PRNGKey(3), 2), hparams)
+    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)))
+    advance_fn = jax.vmap(trainer.advance, in_axes=(0, None))
+    advance = jax.jit(advance_fn)
+    queue = EvalQueue(trainer, advance_fn, state, hparams, group=2)
+    expected, got, ours = [], [], state
+    for i in range(config.num_evals):
+        state, metrics = chunk(state, hparams)
+        expected.append(np.asarray(metrics["eval/task_return"]))
+        ours, metrics, snapshot = advance(ours, hparams)
+        queue.add(int(metrics["env_steps"][0]), snapshot)
+        if queue.full() or i == config.num_evals - 1:
+            got += [evals["eval/task_return"] for _, evals in queue.flush()]
+    assert len(got) == 5 and not queue.pending
+    np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-6)
+    assert len({round(float(r), 4) for r in np.ravel(expected)}) > 5  # the returns do move
+
+
+def test_make_demos_batched_evals_give_the_curve_of_one_eval_per_chunk(tmp_path):
+    import make_demos
+    import numpy as np
+    curves = {}
+    for group in ("1", "2"):
+        out = tmp_path / group
+        summary = make_demos.main(["--tiny", "--out", str(out), "--seeds", "2", "--num-evals", "4",
+                                   "--check-episodes", "2", "--eval-group", group])
+        assert summary["training_complete"]
+        with open(out / "maze_train.csv") as f:
+            curves[group] = [[float(x) for x in line.split(",")[2:]]
+                             for line in f.read().splitlines()[1:]]
+    assert len(curves["1"]) == 4
+    np.testing.assert_allclose(curves["1"], curves["2"], atol=1e-3)  # the CSV keeps 3 decimals
+    with pytest.raises(SystemExit):
+        make_demos.main(["--tiny", "--out", str(tmp_path / "bad"), "--eval-group", "3",
+                         "--num-evals", "2"])
+
+
 def test_fig5_cell_resumes_across_calls(tmp_path):
     import fig5
     argv = ["--task", "maze", "--method", "ppo", "--seeds", "2", "--steps", "640",
