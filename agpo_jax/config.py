@@ -206,6 +206,18 @@ class TrainConfig:
         return self.updates_per_eval * self.steps_per_update
 
     @property
+    def eval_batch(self) -> int:
+        """How many evals `train` runs in one batch: the largest divisor of num_evals whose
+        envs (eval_batch x num_eval_envs) are no more than the rollout's num_envs.
+
+        An eval is episode_length sequential steps of a small batch, which on a GPU costs
+        nearly as much per step as a large one: halfcheetah's took 13-15 s each on an H100
+        (experiments/results/bench_train.md, runs 1 and 3). Batched, ten cost about one.
+        Within num_envs, a batch costs no more per step than the rollout does."""
+        cap = max(1, self.num_envs // self.num_eval_envs)
+        return max(d for d in range(1, self.num_evals + 1) if self.num_evals % d == 0 and d <= cap)
+
+    @property
     def num_updates(self) -> int:
         return self.updates_per_eval * self.num_evals
 

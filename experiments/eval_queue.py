@@ -6,7 +6,8 @@ every chunk is slow: halfcheetah's 20 evals took about 13 s each on an H100
 (results/bench_train.md, run 1), half the time of a 5-seed Fig. 5 cell. `trainer.advance`
 returns what an evaluation needs (`EvalSnapshot`: policy, normaliser, key), so the
 harness keeps the snapshots and evaluates `group` of them in one program of the same
-length, with the numbers `trainer.chunk` would have given.
+length, with the numbers `trainer.chunk` would have given. `trainer.train` does the same
+inside its program; its batch, `config.eval_batch`, is the harness's default too.
 
     queue = EvalQueue(trainer, advance_fn, state, hparams, group)
     state, metrics, snapshot = advance(state, hparams)
@@ -21,14 +22,6 @@ import time
 from typing import Any, Dict, List, Tuple
 
 import numpy as np
-
-
-def auto_group(config) -> int:
-    """The largest divisor of num_evals whose envs (group x num_eval_envs per program) are
-    no more than the rollout's num_envs, so that a batch of evals costs no more per step
-    than a rollout does (`EvalQueue.estimate` relies on it)."""
-    cap = max(1, config.num_envs // config.num_eval_envs)
-    return max(d for d in range(1, config.num_evals + 1) if config.num_evals % d == 0 and d <= cap)
 
 
 def check_group(group: int, num_evals: int) -> None:
@@ -63,8 +56,8 @@ class EvalQueue:
 
     def estimate(self, chunk_s: float) -> float:
         """Seconds a flush will take: the slowest one timed, or until then a bound from a
-        chunk's time (episode_length steps against the chunk's sequential steps, on no more
-        envs than a rollout steps)."""
+        chunk's time (episode_length steps against the chunk's sequential steps; it holds
+        while the batch's envs are no more than a rollout's, as with config.eval_batch)."""
         return self.flush_s or chunk_s * self._episode_length / self._chunk_steps
 
     def _stack(self):

@@ -81,7 +81,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     """One vmapped program: `seeds` seeds, or with `betas`, every beta x `seeds` seeds.
 
     It runs chunk by chunk (`config.updates_per_eval` updates) and evaluates the chunks'
-    policies `eval_group` at a time (0: eval_queue.auto_group), with the keys and numbers that
+    policies `eval_group` at a time (0: config.eval_batch), with the keys and numbers that
     evaluating each after its chunk would give. With `progress_dir`, it saves its progress
     after every chunk (experiments/progress.py), the policies not yet evaluated included,
     and resumes from it; with `time_budget` (seconds since `t_start`), it stops before a
@@ -93,11 +93,11 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
 
     import progress
     from agpo_jax.methods import build
-    from eval_queue import EvalQueue, auto_group, check_group
+    from eval_queue import EvalQueue, check_group
 
     t_start = time.time() if t_start is None else t_start
     config = cell_config(task, method, steps, overrides)
-    group = eval_group or auto_group(config)
+    group = eval_group or config.eval_batch
     check_group(group, config.num_evals)  # before any compile
     trainer = build(config)
     keys = jax.random.split(jax.random.PRNGKey(config.seed), seeds)

@@ -73,7 +73,7 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
                     train_only=False):
     """PPO with `seeds` vmapped seeds; keeps host copies of each eval's policies.
 
-    The evals run `eval_group` at a time (0: eval_queue.auto_group), with the numbers an
+    The evals run `eval_group` at a time (0: config.eval_batch), with the numbers an
     eval after each chunk would give. After every chunk it writes the folder
     `progress_path` (all but the env states, the policies not yet evaluated included; see
     experiments/progress.py). A later call resumes from it with freshly reset envs. A call
@@ -82,11 +82,11 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
     import jax
 
     import progress
-    from eval_queue import EvalQueue, auto_group, check_group
+    from eval_queue import EvalQueue, check_group
 
     from agpo_jax.methods import build
 
-    group = eval_group or auto_group(config)
+    group = eval_group or config.eval_batch
     check_group(group, config.num_evals)  # before any compile
     trainer = build(config, env=env)
     hparams = config.hparams()
@@ -191,7 +191,7 @@ def main(argv=None):
     from agpo_jax.config import TrainConfig, parse_assignments
     from agpo_jax.demos import collect, policies
     from agpo_jax.presets import preset
-    from eval_queue import auto_group, check_group
+    from eval_queue import check_group
 
     task = "maze" if args.tiny else args.task
     counts = [int(c) for c in args.counts.split(",")] if args.counts else list(demo_lib.POOL_COUNTS)
@@ -208,7 +208,7 @@ def main(argv=None):
         parser.error(f"--set: {error}")
     config = TrainConfig(**values)  # checked here, before any compile
     try:
-        check_group(args.eval_group or auto_group(config), config.num_evals)
+        check_group(args.eval_group or config.eval_batch, config.num_evals)
     except ValueError as error:
         parser.error(f"--eval-group: {error}")
     os.makedirs(args.out, exist_ok=True)

@@ -261,18 +261,6 @@ def test_fig5_batched_evals_match_evaluating_after_each_chunk(tmp_path):
                       eval_group=4)
 
 
-def test_auto_eval_group_divides_the_evals_within_the_rollout():
-    import fig5
-    from eval_queue import auto_group
-    halfcheetah = fig5.cell_config("halfcheetah", "ppo", 20_000_000, {})
-    assert auto_group(halfcheetah) == 10  # 2048 envs // 128 = 16; 20's divisors
-    cartpole = fig5.cell_config("cartpole_swingup_sparse", "ppo", 20_000_000, {})
-    assert auto_group(cartpole) == 10
-    tiny = fig5.cell_config("maze", "ppo", 480, {"num_envs": 4, "num_eval_envs": 4,
-                                                 "batch_size": 4, "num_minibatches": 1})
-    assert auto_group(tiny) == 1
-
-
 def test_progress_round_trip_keeps_all_but_the_env_states(tmp_path, monkeypatch):
     import jax
     import numpy as np

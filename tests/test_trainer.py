@@ -82,6 +82,37 @@ def test_chunks_equal_train_and_hparams_are_traced():
                            np.asarray(metrics["train/value_loss"][1]))
 
 
+def test_train_batches_its_evals_with_the_numbers_of_chunk():
+    """train runs its evals config.eval_batch at a time; each equals chunk's own eval.
+    On a probe whose return moves with the policy and the eval key."""
+    config = small_config(env="probe_target", num_envs=16, batch_size=16, num_minibatches=1,
+                          unroll_length=4, num_evals=6, num_eval_envs=8,
+                          total_steps=6 * 2 * 64, learning_rate=3e-2)
+    assert config.eval_batch == 2  # 16 envs hold 2 evals of 8; 2 divides 6
+    trainer = make_train(config, envs.make("probe_target"))
+    key = jax.random.PRNGKey(5)
+    _, whole = jax.jit(trainer.train)(key, config.hparams())
+    state = jax.jit(trainer.init)(key, config.hparams())
+    chunk = jax.jit(trainer.chunk)
+    expected = []
+    for i in range(config.num_evals):
+        state, metrics = chunk(state, config.hparams())
+        expected.append(float(metrics["eval/task_return"]))
+        assert int(whole["env_steps"][i]) == int(metrics["env_steps"])
+    np.testing.assert_allclose(np.asarray(whole["eval/task_return"]), expected, rtol=1e-5,
+                               atol=1e-6)
+    assert len({round(r, 4) for r in expected}) == config.num_evals  # the returns do move
+
+
+def test_eval_batch_divides_the_evals_within_the_rollout():
+    halfcheetah = TrainConfig(**{**preset("halfcheetah"), "env": "halfcheetah"})
+    assert halfcheetah.eval_batch == 10  # 2048 envs // 128 = 16; 20's largest divisor <= 16
+    cartpole = TrainConfig(**{**preset("cartpole_swingup_sparse"), "env": "cartpole_swingup_sparse"})
+    assert cartpole.eval_batch == 10
+    assert small_config(env="maze", num_envs=8, num_eval_envs=8, batch_size=8,
+                        num_minibatches=1).eval_batch == 1
+
+
 def test_normalizer_matches_numpy():
     rng = np.random.default_rng(0)
     a, b = rng.normal(2.0, 3.0, (100, 4)), rng.normal(-1.0, 0.5, (50, 4))

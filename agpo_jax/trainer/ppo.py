@@ -7,11 +7,11 @@
 
 `trainer.chunk(state, hparams)` runs `config.updates_per_eval` updates and one
 evaluation; the CLI drives it from a short Python loop for progress, CSV rows
-and checkpoints. `train` is `init` followed by a scan of `chunk`, so both paths
-give the same numbers. `chunk` is `advance` (the updates, and an `EvalSnapshot` of
-what the evaluation needs) followed by `evaluate(snapshot)`: a caller may keep the
-snapshots and evaluate several in one batch later (experiments/fig5.py does), which
-gives the same numbers in fewer sequential env steps.
+and checkpoints. `chunk` is `advance` (the updates, and an `EvalSnapshot` of what
+the evaluation needs) followed by `evaluate(snapshot)`. A caller may keep the
+snapshots and evaluate several in one batch later, which gives the same numbers in
+fewer sequential env steps: `train` (`init`, then `config.num_evals` chunks) does so,
+`config.eval_batch` at a time, and so do experiments/fig5.py and make_demos.py.
 
 One loop level per function: `_env_step` (one step of B envs), `_rollout`
 (U unrolls of T steps), `_update_minibatch`, `_update_epoch`, `_update_step`.
@@ -358,9 +358,25 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         return state, metrics
 
     def train(key: jax.Array, hparams: HParams):
-        """The whole run. Returns (final state, metrics with a leading [num_evals] axis)."""
-        state = init(key, hparams)
-        return jax.lax.scan(lambda s, _: chunk(s, hparams), state, None, length=config.num_evals)
+        """The whole run. Returns (final state, metrics with a leading [num_evals] axis).
+
+        The numbers of a scan of `chunk`, with the evals run `config.eval_batch` at a time:
+        each batch of chunks is a scan of `advance`, then one vmapped `evaluate`."""
+        batch = config.eval_batch
+
+        def advance_keeping_snapshot(state, _):
+            state, metrics, snapshot = advance(state, hparams)
+            return state, (metrics, snapshot)
+
+        def chunks(state, _):
+            state, (metrics, snapshots) = jax.lax.scan(advance_keeping_snapshot, state, None,
+                                                       length=batch)
+            metrics.update(jax.vmap(evaluate)(snapshots))
+            return state, metrics
+
+        state, metrics = jax.lax.scan(chunks, init(key, hparams), None,
+                                      length=config.num_evals // batch)
+        return state, jax.tree.map(lambda x: x.reshape((config.num_evals,) + x.shape[2:]), metrics)
 
     def rollout_piece(state: TrainState):
         return _rollout(state.params, state.obs_stats, state.bonus_state, state.env_state,
