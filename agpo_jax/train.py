@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import os
 import sys
@@ -73,6 +74,11 @@ def build_parser() -> argparse.ArgumentParser:
                      help="write no checkpoints (a benchmark run that won't be resumed)")
     run.add_argument("--stop-after", type=int, default=None, metavar="N",
                      help="stop after N evals of this invocation (the run stays resumable)")
+    run.add_argument("--eval-batch", type=int, default=1, metavar="N",
+                     help="run N chunks, then their N evals in one batch (same numbers, fewer "
+                          "sequential eval steps: faster on a GPU; the bar, the CSV and the "
+                          "checkpoints move N evals at a time, and the N rows share the batch's "
+                          "wall time). 0: config.eval_batch. N must divide num_evals")
     fields = parser.add_argument_group("config fields (defaults before the task's preset)")
     for field in dataclasses.fields(TrainConfig):
         flags = ["--" + field.name.replace("_", "-")]
@@ -192,6 +198,7 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
         parser.error(str(error))
     if args.seeds < 1:
         parser.error("--seeds must be at least 1")
+
     if args.out is None:
         if args.resume:
             parser.error("--resume needs --out, the directory of the run to continue")
@@ -215,6 +222,18 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
         config, args.seeds = config_saved, seeds
     elif os.path.exists(saved_config) and checkpoint.latest_step(os.path.join(out, "checkpoints")) is not None:
         parser.error(f"{out} already holds a run; pass --resume to continue it or choose another --out")
+
+    group = args.eval_batch or config.eval_batch
+    if args.eval_batch < 0 or config.num_evals % group:
+        parser.error(f"--eval-batch {args.eval_batch}: give a divisor of num_evals "
+                     f"({config.num_evals}), or 0 for config.eval_batch ({config.eval_batch})")
+    if args.stop_after is not None and (args.stop_after < 1 or args.stop_after % group):
+        parser.error(f"--stop-after {args.stop_after}: give a positive multiple of the eval "
+                     f"batch ({group})")
+    done = checkpoint.latest_step(os.path.join(out, "checkpoints")) if args.resume else None
+    if done and done % group:
+        parser.error(f"--resume: the run has {done} of {config.num_evals} evals done; give an "
+                     f"--eval-batch that divides both (not {group})")
 
     # Everything below may be slow; all checks that can fail on bad input are done by now,
     # except the demo file, which is read (and checked) before any compile.
@@ -241,7 +260,9 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     hparams = config.hparams()
     keys = jax.random.split(jax.random.PRNGKey(config.seed), args.seeds)
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
-    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)), donate_argnums=0)
+    # One call runs `group` chunks and their evals (trainer.chunks); with 1, trainer.chunk.
+    step = trainer.chunk if group == 1 else functools.partial(trainer.chunks, batch=group)
+    chunk = jax.jit(jax.vmap(step, in_axes=(0, None)), donate_argnums=0)
 
     mesh = parallel.make_mesh(args.devices)
     place = lambda s: parallel.place_state(s, mesh, args.shard)
@@ -267,20 +288,25 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
                dynamic_ncols=True)
     last = config.num_evals if args.stop_after is None else min(config.num_evals,
                                                                     done_chunks + args.stop_after)
-    for index in range(done_chunks, last):
+    every = max(args.checkpoint_every, 1)
+    for index in range(done_chunks, last, group):
         t = time.time()
         state, metrics = compiled(state, hparams)
         metrics = jax.device_get(metrics)
         elapsed = time.time() - t
         train_time += elapsed
-        row = log.add(metrics, train_time)
-        sps = args.seeds * config.steps_per_eval / max(elapsed, 1e-9)
+        per_eval = ([metrics] if group == 1 else  # trainer.chunks: leaves [seeds, group, ...]
+                    [{k: v[:, i] for k, v in metrics.items()} for i in range(group)])
+        for eval_metrics in per_eval:
+            row = log.add(eval_metrics, train_time)
+        sps = args.seeds * config.steps_per_eval * group / max(elapsed, 1e-9)
         bar.set_postfix_str(f"{sps:,.0f} steps/s, eval {row['task_return_mean']:.2f}")
-        bar.update(1)
-        if args.no_checkpoint or ((index + 1) % max(args.checkpoint_every, 1) and index + 1 != last):
-            continue
-        checkpoint.save(ckpt_dir, index + 1, state,
-                        {"rows": log.rows, "chunks": index + 1, "train_time": train_time,
+        bar.update(group)
+        done = index + group
+        if args.no_checkpoint or (done // every == index // every and done != last):
+            continue  # no multiple of --checkpoint-every was passed, and this is not the last
+        checkpoint.save(ckpt_dir, done, state,
+                        {"rows": log.rows, "chunks": done, "train_time": train_time,
                          "config": config.to_dict(), "seeds": args.seeds})
     bar.close()
     if last < config.num_evals:

@@ -43,12 +43,38 @@ def test_killed_run_resumes_to_the_same_result(tmp_path):
                                [float(r["return_seed0"]) for r in b], rtol=1e-6)
 
 
+PROBE = ["--env", "probe_target", "--method", "ppo", "--num-envs", "16", "--batch-size", "16",
+         "--num-minibatches", "1", "--unroll-length", "4", "--update-epochs", "2",
+         "--num-evals", "4", "--num-eval-envs", "8", "--steps", "512", "--learning-rate", "0.03",
+         "--policy-hidden", "8", "--value-hidden", "8", "--quiet", "--no-plot"]
+
+
+def test_eval_batch_gives_the_rows_of_one_eval_per_chunk_and_resumes(tmp_path):
+    """On a probe whose eval return moves with the policy and the key."""
+    one, two, parts = (str(tmp_path / name) for name in ("one", "two", "parts"))
+    cli.run(PROBE + ["--seeds", "2", "--out", one])
+    cli.run(PROBE + ["--seeds", "2", "--out", two, "--eval-batch", "2"])
+    cli.run(PROBE + ["--seeds", "2", "--out", parts, "--eval-batch", "2", "--stop-after", "2"])
+    assert len(read_rows(parts)) == 2
+    with pytest.raises(SystemExit):  # 2 evals done: a batch of 4 cannot go on from there
+        cli.run(["--out", parts, "--resume", "--quiet", "--eval-batch", "4"])
+    cli.run(["--out", parts, "--resume", "--quiet", "--no-plot", "--eval-batch", "2"])
+    a = read_rows(one)
+    returns = lambda rows: [[float(r[f"task_return_seed{s}"]) for s in (0, 1)] for r in rows]
+    assert len({round(x, 4) for x in np.ravel(returns(a))}) > 4  # the returns do move
+    for b in (read_rows(two), read_rows(parts)):
+        assert [r["step"] for r in a] == [r["step"] for r in b]
+        np.testing.assert_allclose(returns(a), returns(b), rtol=1e-5, atol=1e-6)
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--env", "nope"], "unknown env 'nope'"),
     (["--num-envs", "ten"], "expected int"),
     (["--batch-size", "10", "--num-minibatches", "3"], "not a multiple of num_envs"),
     (["--steps", "10"], "fewer than one update"),
     (["--resume"], "--resume needs --out"),
+    (["--num-evals", "3", "--eval-batch", "2"], "--eval-batch 2: give a divisor of num_evals (3)"),
+    (["--num-evals", "4", "--eval-batch", "2", "--stop-after", "1"], "--stop-after 1"),
 ])
 def test_bad_flags_fail_before_compile(argv, message, capsys):
     with pytest.raises(SystemExit) as exit_info:

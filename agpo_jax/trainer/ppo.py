@@ -10,8 +10,9 @@ evaluation; the CLI drives it from a short Python loop for progress, CSV rows
 and checkpoints. `chunk` is `advance` (the updates, and an `EvalSnapshot` of what
 the evaluation needs) followed by `evaluate(snapshot)`. A caller may keep the
 snapshots and evaluate several in one batch later, which gives the same numbers in
-fewer sequential env steps: `train` (`init`, then `config.num_evals` chunks) does so,
-`config.eval_batch` at a time, and so do experiments/fig5.py and make_demos.py.
+fewer sequential env steps. `chunks(state, hparams, batch)` does so for `batch` chunks;
+`train` (`init`, then `config.num_evals` chunks) runs `chunks` of `config.eval_batch`;
+the CLI's `--eval-batch` and experiments/eval_queue.py do the same.
 
 One loop level per function: `_env_step` (one step of B envs), `_rollout`
 (U unrolls of T steps), `_update_minibatch`, `_update_epoch`, `_update_step`.
@@ -78,6 +79,8 @@ class Trainer(NamedTuple):
     # (state, metrics, snapshot) = advance(state, hparams).
     advance: Callable[[TrainState, HParams], tuple]
     evaluate: Callable[[EvalSnapshot], Dict[str, jax.Array]]
+    # chunks(state, hparams, batch): `batch` chunks, their evals in one batch (batch static).
+    chunks: Callable[[TrainState, HParams, int], tuple]
     train: Callable[[jax.Array, HParams], tuple]
     policy_apply: Callable[[Any, jax.Array], jax.Array]
     config: TrainConfig
@@ -357,25 +360,26 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         metrics.update(evaluate(snapshot))
         return state, metrics
 
-    def train(key: jax.Array, hparams: HParams):
-        """The whole run. Returns (final state, metrics with a leading [num_evals] axis).
-
-        The numbers of a scan of `chunk`, with the evals run `config.eval_batch` at a time:
-        each batch of chunks is a scan of `advance`, then one vmapped `evaluate`."""
-        batch = config.eval_batch
+    def chunks(state: TrainState, hparams: HParams, batch: int):
+        """`batch` chunks with their evals run in one batch: a scan of `advance`, then one
+        vmapped `evaluate`. The numbers of `batch` calls of `chunk`; metrics [batch, ...]."""
 
         def advance_keeping_snapshot(state, _):
             state, metrics, snapshot = advance(state, hparams)
             return state, (metrics, snapshot)
 
-        def chunks(state, _):
-            state, (metrics, snapshots) = jax.lax.scan(advance_keeping_snapshot, state, None,
-                                                       length=batch)
-            metrics.update(jax.vmap(evaluate)(snapshots))
-            return state, metrics
+        state, (metrics, snapshots) = jax.lax.scan(advance_keeping_snapshot, state, None,
+                                                   length=batch)
+        metrics.update(jax.vmap(evaluate)(snapshots))
+        return state, metrics
 
-        state, metrics = jax.lax.scan(chunks, init(key, hparams), None,
-                                      length=config.num_evals // batch)
+    def train(key: jax.Array, hparams: HParams):
+        """The whole run. Returns (final state, metrics with a leading [num_evals] axis).
+
+        The numbers of a scan of `chunk`, with the evals run `config.eval_batch` at a time."""
+        batch = config.eval_batch
+        state, metrics = jax.lax.scan(lambda s, _: chunks(s, hparams, batch), init(key, hparams),
+                                      None, length=config.num_evals // batch)
         return state, jax.tree.map(lambda x: x.reshape((config.num_evals,) + x.shape[2:]), metrics)
 
     def rollout_piece(state: TrainState):
@@ -394,6 +398,7 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
 
     pieces = {"rollout": rollout_piece, "bonus_update": bonus_piece, "learn": learn_piece,
               "evaluate": evaluate_piece}
-    return Trainer(init=init, chunk=chunk, advance=advance, evaluate=evaluate, train=train,
+    return Trainer(init=init, chunk=chunk, advance=advance, evaluate=evaluate, chunks=chunks,
+                   train=train,
                    policy_apply=policy_net.apply, config=config,
                    episode_length=episode_length, pieces=pieces)
