@@ -212,8 +212,9 @@ class TrainConfig:
 
         An eval is episode_length sequential steps of a small batch, which on a GPU costs
         nearly as much per step as a large one: halfcheetah's took 13-15 s each on an H100
-        (experiments/results/bench_train.md, runs 1 and 3). Batched, ten cost about one.
-        Within num_envs, a batch costs no more per step than the rollout does."""
+        (experiments/results/bench_train.md, runs 1 and 3). Ten batched should cost little
+        more than one (not yet measured on the GPU). Within num_envs, a step of the batch
+        steps no more envs than a rollout step does."""
         cap = max(1, self.num_envs // self.num_eval_envs)
         return max(d for d in range(1, self.num_evals + 1) if self.num_evals % d == 0 and d <= cap)
 
