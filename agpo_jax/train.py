@@ -198,7 +198,6 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
         parser.error(str(error))
     if args.seeds < 1:
         parser.error("--seeds must be at least 1")
-
     if args.out is None:
         if args.resume:
             parser.error("--resume needs --out, the directory of the run to continue")
