@@ -10,6 +10,9 @@ Rows, each in its own subprocess so that its peak GPU memory is its own:
   pieces_ppo, pieces_agpo_if, pieces_agpo_svm (not in the default set)
              each compiled piece of one update timed apart (rollout, bonus update,
              learn = GAE + epochs x minibatches, evaluate), to show where the time goes
+  eval_batch (not in the default set) one eval alone, then the preset's config.eval_batch
+             evals in one vmapped program (what trainer.train, fig5.py, make_demos.py
+             and the CLI's --eval-batch run), each timed once after its compile
 
 Every row uses the env's preset (Brax's halfcheetah PPO settings by default) and
 reports env steps/s after compile, compile time and peak device memory, as JSON
@@ -194,6 +197,34 @@ def row_pieces(env_name, steps, tiny, method, detector="iforest"):
             "demos": demo_note}
 
 
+def row_eval_batch(env_name, steps, tiny):
+    """Seconds of one eval, and of the preset's eval_batch evals in one program."""
+    import jax
+    import jax.numpy as jnp
+    from agpo_jax.config import TrainConfig
+    from agpo_jax.presets import preset
+    from agpo_jax.trainer import EvalSnapshot
+
+    config = _config(env_name, steps, tiny, method="ppo")
+    batch = TrainConfig(**{**preset(env_name), "env": env_name, "num_envs": config.num_envs,
+                           "num_eval_envs": config.num_eval_envs}).eval_batch
+    trainer, _ = _build(config)
+    state = jax.block_until_ready(jax.jit(trainer.init)(jax.random.PRNGKey(0), config.hparams()))
+    one = EvalSnapshot(state.params["policy"], state.obs_stats, state.key)
+    many = jax.tree.map(lambda x: jnp.stack([x] * batch), one)
+    many = many._replace(key=jax.random.split(state.key, batch))
+    _stage(f"eval_batch: trainer built; batch {batch}")
+    one_s = _time_once(jax.jit(trainer.evaluate), one)
+    _stage(f"one eval {one_s:.1f} s")
+    batch_s = _time_once(jax.jit(jax.vmap(trainer.evaluate)), many)
+    _stage(f"{batch} evals batched {batch_s:.1f} s")
+    steps_per_eval = config.num_eval_envs * trainer.episode_length
+    return {"steps_per_s": batch * steps_per_eval / batch_s, "compile_s": None,
+            "envs": batch * config.num_eval_envs, "seeds": 1, "eval_batch": batch,
+            "eval_s_one": one_s, "eval_s_batch": batch_s,
+            "one_eval_steps_per_s": steps_per_eval / one_s}
+
+
 def row_brax(env_name, steps, tiny):
     from brax_reference import brax_ppo_train
 
@@ -223,7 +254,7 @@ _ROW_FUNCTIONS = {
     "ppo": (row_ours, ("ppo",)), "agpo_if": (row_ours, ("agpo", "iforest")),
     "agpo_svm": (row_ours, ("agpo", "ocsvm")), "agpo_if_5": (row_ours, ("agpo", "iforest", 5)),
     "pieces_ppo": (row_pieces, ("ppo",)), "pieces_agpo_if": (row_pieces, ("agpo", "iforest")),
-    "pieces_agpo_svm": (row_pieces, ("agpo", "ocsvm")),
+    "pieces_agpo_svm": (row_pieces, ("agpo", "ocsvm")), "eval_batch": (row_eval_batch, ()),
 }
 
 
@@ -252,6 +283,10 @@ def markdown(results, args, device):
         if "pieces_ms" in r:
             note = "ms per update: " + ", ".join(
                 f"{k} {v:g} ({100 * r['pieces_share'][k]:.0f}%)" for k, v in r["pieces_ms"].items())
+        if "eval_batch" in r:
+            note = (f"eval env steps/s; one eval of {r['envs'] // r['eval_batch']} envs "
+                    f"{r['eval_s_one']:.1f} s, {r['eval_batch']} batched {r['eval_s_batch']:.1f} s "
+                    f"({r['eval_s_batch'] / max(r['eval_s_one'], 1e-9):.2f}x one)")
         note = "; ".join(x for x in (note, r.get("demos", "")) if x)
         train_sps = r.get("train_steps_per_s")
         lines.append(f"| {name} | {r['envs']} x {r['seeds']} | {r['steps_per_s']:,.0f} | "
