@@ -207,7 +207,9 @@ def plot(results):
             ax.fill_between(steps, mean - std, mean + std, alpha=0.2)
         ax.set_title(task)
         ax.set_xlabel("env steps")
-        ax.set_ylabel("eval return (dense)")
+        # The sparse MuJoCo tasks are scored on the dense task's return; the rest on their own.
+        dense = task in ("halfcheetah_sparse", "walker2d_sparse")
+        ax.set_ylabel("eval task return" + (" (dense)" if dense else ""))
         ax.legend(fontsize=8)
         fig.tight_layout()
         out = os.path.join(results, f"{task}.png")
