@@ -229,10 +229,10 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     if args.stop_after is not None and (args.stop_after < 1 or args.stop_after % group):
         parser.error(f"--stop-after {args.stop_after}: give a positive multiple of the eval "
                      f"batch ({group})")
-    done = checkpoint.latest_step(os.path.join(out, "checkpoints")) if args.resume else None
-    if done and done % group:
-        parser.error(f"--resume: the run has {done} of {config.num_evals} evals done; give an "
-                     f"--eval-batch that divides both (not {group})")
+    evals_saved = checkpoint.latest_step(os.path.join(out, "checkpoints")) if args.resume else None
+    if evals_saved and evals_saved % group:
+        parser.error(f"--resume: the run has {evals_saved} of {config.num_evals} evals done; "
+                     f"give an --eval-batch that divides both (not {group})")
 
     # Everything below may be slow; all checks that can fail on bad input are done by now,
     # except the demo file, which is read (and checked) before any compile.
@@ -259,9 +259,9 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     hparams = config.hparams()
     keys = jax.random.split(jax.random.PRNGKey(config.seed), args.seeds)
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
-    # One call runs `group` chunks and their evals (trainer.chunks); with 1, trainer.chunk.
-    step = trainer.chunk if group == 1 else functools.partial(trainer.chunks, batch=group)
-    chunk = jax.jit(jax.vmap(step, in_axes=(0, None)), donate_argnums=0)
+    # One call runs `group` chunks and their evals (trainer.chunks).
+    chunk = jax.jit(jax.vmap(functools.partial(trainer.chunks, batch=group), in_axes=(0, None)),
+                    donate_argnums=0)
 
     mesh = parallel.make_mesh(args.devices)
     place = lambda s: parallel.place_state(s, mesh, args.shard)
@@ -294,10 +294,8 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
         metrics = jax.device_get(metrics)
         elapsed = time.time() - t
         train_time += elapsed
-        per_eval = ([metrics] if group == 1 else  # trainer.chunks: leaves [seeds, group, ...]
-                    [{k: v[:, i] for k, v in metrics.items()} for i in range(group)])
-        for eval_metrics in per_eval:
-            row = log.add(eval_metrics, train_time)
+        for i in range(group):  # trainer.chunks' leaves are [seeds, group, ...]
+            row = log.add({k: v[:, i] for k, v in metrics.items()}, train_time)
         sps = args.seeds * config.steps_per_eval * group / max(elapsed, 1e-9)
         bar.set_postfix_str(f"{sps:,.0f} steps/s, eval {row['task_return_mean']:.2f}")
         bar.update(group)

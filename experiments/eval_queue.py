@@ -44,15 +44,25 @@ class EvalQueue:
         self._evaluate = jax.jit(jax.vmap(jax.vmap(trainer.evaluate))).lower(self.template).compile()
         self.pending: List[Tuple[int, Any]] = []  # (env step, snapshot)
         self.flush_s = 0.0  # the slowest flush so far
-        self._chunk_steps = (config.updates_per_eval * config.unrolls_per_update
-                             * config.unroll_length)
+        self._chunk_steps = config.steps_per_eval // config.num_envs  # sequential env steps
         self._episode_length = trainer.episode_length
+        self._num_evals = config.num_evals
 
     def add(self, step: int, snapshot) -> None:
         self.pending.append((int(step), snapshot))
 
     def full(self) -> bool:
         return len(self.pending) == self.group
+
+    def flushes_after_next(self, done: int) -> bool:
+        """Whether the next chunk, after `done` of the run's, completes a batch: `group`
+        pending, or the run's last chunk."""
+        return len(self.pending) + 1 == self.group or done + 1 == self._num_evals
+
+    def next_chunk_s(self, chunk_s: float, done: int) -> float:
+        """Seconds the next chunk will take, like the last one (`chunk_s`), with the flush
+        it completes."""
+        return chunk_s + (self.estimate(chunk_s) if self.flushes_after_next(done) else 0.0)
 
     def estimate(self, chunk_s: float) -> float:
         """Seconds a flush will take: the slowest one timed, or until then a bound from a
@@ -95,5 +105,5 @@ class EvalQueue:
 
         stack = extras["eval_queue"]
         self.pending = [(step, jax.tree.map(lambda x, i=i: x[i], stack))
-                        for i, step in enumerate(meta.get("pending_steps", []))]
-        self.flush_s = meta.get("flush_s", 0.0)
+                        for i, step in enumerate(meta["pending_steps"])]
+        self.flush_s = meta["flush_s"]

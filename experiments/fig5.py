@@ -119,7 +119,6 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     if progress.exists(progress_dir):
         state, extras, meta = progress.load(progress_dir, state, queue.templates())
         queue.restore(extras, meta)
-        meta.setdefault("eval_s", 0.0)
         print(f"resumed {progress_dir} at chunk {len(meta['rows']) + len(queue.pending)} of "
               f"{config.num_evals} ({len(queue.pending)} not yet evaluated)")
     meta["calls"] += 1
@@ -127,9 +126,9 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     last_chunk_s = 0.0
     while len(meta["rows"]) + len(queue.pending) < config.num_evals:
         done = len(meta["rows"]) + len(queue.pending)
-        flushes_next = len(queue.pending) + 1 == group or done + 1 == config.num_evals
-        needed = last_chunk_s + (queue.estimate(last_chunk_s) if flushes_next else 0.0)
-        if last_chunk_s and progress.out_of_time(t_start, needed, time_budget):
+        flushes_next = queue.flushes_after_next(done)
+        if last_chunk_s and progress.out_of_time(t_start, queue.next_chunk_s(last_chunk_s, done),
+                                                 time_budget):
             print(f"stopping after chunk {done} of {config.num_evals}: the time budget of "
                   f"{time_budget:.0f} s is near; run the same command again (carrying "
                   f"{progress_dir}) to go on")

@@ -110,7 +110,7 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
         queue.restore(extras, meta)
         snapshots = extras["snapshots"]
         rows, train_s, resumed = meta["rows"], meta["train_s"], True
-        times = meta.get("times", [row[1] for row in rows])
+        times = meta["times"]
         compile_s = meta["compile_s"]  # the first call's; this call's is logged
         log(f"resumed from {progress_path} at chunk {len(snapshots)} ({len(queue.pending)} not "
             f"yet evaluated); envs reset")
@@ -133,9 +133,9 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
                       {"snapshots": snapshots, **extras})
 
     for index in range(len(snapshots), config.num_evals):
-        flushes_next = len(queue.pending) + 1 == group or index + 1 == config.num_evals
-        needed = last_chunk_s + (queue.estimate(last_chunk_s) if flushes_next else 0.0)
-        if last_chunk_s and progress.out_of_time(t_start, needed, time_budget):
+        flushes_next = queue.flushes_after_next(index)
+        if last_chunk_s and progress.out_of_time(t_start, queue.next_chunk_s(last_chunk_s, index),
+                                                 time_budget):
             log(f"stopping training after {index} chunks: the time budget of {time_budget} s is near")
             if not train_only and queue.pending:
                 flush()

@@ -6,13 +6,14 @@
     state, metrics = jax.jit(jax.vmap(trainer.train, in_axes=(0, None)))(keys, config.hparams())
 
 `trainer.chunk(state, hparams)` runs `config.updates_per_eval` updates and one
-evaluation; the CLI drives it from a short Python loop for progress, CSV rows
-and checkpoints. `chunk` is `advance` (the updates, and an `EvalSnapshot` of what
+evaluation. `chunk` is `advance` (the updates, and an `EvalSnapshot` of what
 the evaluation needs) followed by `evaluate(snapshot)`. A caller may keep the
 snapshots and evaluate several in one batch later, which gives the same numbers in
 fewer sequential env steps. `chunks(state, hparams, batch)` does so for `batch` chunks;
-`train` (`init`, then `config.num_evals` chunks) runs `chunks` of `config.eval_batch`;
-the CLI's `--eval-batch` and experiments/eval_queue.py do the same.
+`train` (`init`, then `config.num_evals` chunks) runs `chunks` of `config.eval_batch`.
+The CLI drives `chunks` (of `--eval-batch`, 1 by default) from a short Python loop for
+progress, CSV rows and checkpoints; experiments/eval_queue.py batches `advance`'s
+snapshots for the harnesses that stop on a time budget.
 
 One loop level per function: `_env_step` (one step of B envs), `_rollout`
 (U unrolls of T steps), `_update_minibatch`, `_update_epoch`, `_update_step`.
