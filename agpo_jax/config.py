@@ -97,6 +97,11 @@ class TrainConfig:
     ocsvm_nu: float = 0.5
     ocsvm_samples: int = 512
     calibrate_scores: bool = True  # map detector scores through their fit data's CDF
+    # Where the bonus is scored: in every step of the rollout's scan (true), or once after
+    # it on the whole [U, T, B] batch, one unroll of T*B rows at a time (false). The state
+    # the bonus reads is fixed during a rollout, so both give the same numbers; only the
+    # cost differs (bench_train's agpo_if_batch row).
+    bonus_in_rollout: bool = True
     # POfD discriminator.
     disc_hidden: Tuple[int, ...] = (64, 64)
     disc_steps: int = 5

@@ -110,10 +110,10 @@ def _build(config):
     return build(config, env, stand_in), f"stand-in demos ({n:,} random pairs: no pool ships)"
 
 
-def row_ours(env_name, steps, tiny, method, detector="iforest", seeds=1):
+def row_ours(env_name, steps, tiny, method, detector="iforest", seeds=1, changes=()):
     import jax
 
-    config = _config(env_name, steps, tiny, method=method, detector=detector)
+    config = _config(env_name, steps, tiny, method=method, detector=detector, **dict(changes))
     trainer, demo_note = _build(config)
     _stage(f"{method}/{detector} x {seeds} seed(s): trainer built")
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
@@ -167,7 +167,7 @@ def _best_time(fn, repeats=3):
     return best
 
 
-def row_pieces(env_name, steps, tiny, method, detector="iforest"):
+def row_pieces(env_name, steps, tiny, method, detector="iforest", changes=()):
     """Seconds per update of each piece of the trainer, compiled and timed apart.
 
     The bonus update's cost is averaged over `refit_every` updates (one refit per
@@ -175,7 +175,7 @@ def row_pieces(env_name, steps, tiny, method, detector="iforest"):
     import jax
     import jax.numpy as jnp
 
-    config = _config(env_name, steps, tiny, method=method, detector=detector)
+    config = _config(env_name, steps, tiny, method=method, detector=detector, **dict(changes))
     trainer, demo_note = _build(config)
     hparams = config.hparams()
     state = jax.block_until_ready(jax.jit(trainer.init)(jax.random.PRNGKey(0), hparams))
@@ -248,6 +248,8 @@ def row_brax(env_name, steps, tiny):
             "envs": config.num_envs, "seeds": 1, "eval_return": float(last.get("eval/episode_reward", 0))}
 
 
+_AFTER_ROLLOUT = (("bonus_in_rollout", False),)
+
 # row name -> (function, extra arguments after (env_name, steps, tiny))
 _ROW_FUNCTIONS = {
     "raw": (row_raw, ()), "brax_ppo": (row_brax, ()),
@@ -255,6 +257,9 @@ _ROW_FUNCTIONS = {
     "agpo_svm": (row_ours, ("agpo", "ocsvm")), "agpo_if_5": (row_ours, ("agpo", "iforest", 5)),
     "pieces_ppo": (row_pieces, ("ppo",)), "pieces_agpo_if": (row_pieces, ("agpo", "iforest")),
     "pieces_agpo_svm": (row_pieces, ("agpo", "ocsvm")), "eval_batch": (row_eval_batch, ()),
+    # The bonus scored once after each rollout instead of in every step of its scan.
+    "agpo_if_batch": (row_ours, ("agpo", "iforest", 1, _AFTER_ROLLOUT)),
+    "pieces_agpo_if_batch": (row_pieces, ("agpo", "iforest", _AFTER_ROLLOUT)),
 }
 
 

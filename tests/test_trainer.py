@@ -113,6 +113,28 @@ def test_eval_batch_divides_the_evals_within_the_rollout():
                         num_minibatches=1).eval_batch == 1
 
 
+@pytest.mark.parametrize("method, detector", [("agpo", "iforest"), ("agpo", "ocsvm"),
+                                             ("pofd", "iforest"), ("rnd", "iforest")])
+def test_bonus_scored_after_the_rollout_equals_the_bonus_scored_in_it(method, detector):
+    # The bonus state is fixed during a rollout, so scoring the whole batch once after it
+    # (bonus_in_rollout=false) must give every step the bonus it gets inside the scan.
+    from agpo_jax.methods import build
+    rollouts = []
+    for in_rollout in (True, False):
+        config = small_config(env="maze", method=method, detector=detector, n_trees=5,
+                              buffer_size=256, buffer_insert=32, ocsvm_samples=32,
+                              unroll_length=5, bonus_in_rollout=in_rollout)
+        trainer = build(config)
+        state = jax.jit(trainer.init)(jax.random.PRNGKey(3), config.hparams())
+        rollouts.append(jax.jit(trainer.pieces["rollout"])(state))
+    inside, after = rollouts
+    assert inside.bonus.shape == (config.unrolls_per_update, 5, 16)
+    assert float(jnp.std(inside.bonus)) > 0  # the probe would pass on constant bonuses
+    np.testing.assert_allclose(np.asarray(after.bonus), np.asarray(inside.bonus),
+                               rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(after.next_obs), np.asarray(inside.next_obs))
+
+
 def test_normalizer_matches_numpy():
     rng = np.random.default_rng(0)
     a, b = rng.normal(2.0, 3.0, (100, 4)), rng.normal(-1.0, 0.5, (50, 4))

@@ -146,7 +146,8 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         action = jnp.tanh(raw_action)
         next_state = train_env.step(env_state, action)
         next_obs = next_state.info["final_obs"]
-        step_bonus = bonus.compute(bonus_state, env_state.obs, action, next_obs)
+        step_bonus = (bonus.compute(bonus_state, env_state.obs, action, next_obs)
+                      if config.bonus_in_rollout else jnp.zeros(num_envs))
         truncation = next_state.info["truncation"]
         task_reward = next_state.metrics["task_reward"]
         transition = Transition(
@@ -158,6 +159,15 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         episode_return = jnp.where(next_state.done > 0, 0.0, finished)
         return (next_state, episode_return), (transition, finished)
 
+    def _batch_bonus(bonus_state, data):
+        """The bonus of a finished rollout ([U, T, B] leaves), scored one unroll at a time."""
+
+        def one_unroll(arrays):  # [T, B, ...] each
+            obs, action, next_obs = (x.reshape((unroll * num_envs,) + x.shape[2:]) for x in arrays)
+            return bonus.compute(bonus_state, obs, action, next_obs).reshape(unroll, num_envs)
+
+        return jax.lax.map(one_unroll, (data.obs, data.action, data.next_obs))
+
     def _rollout(params, obs_stats, bonus_state, env_state, episode_return, key):
         """U unrolls of T steps: Transition leaves [U, T, B]."""
 
@@ -167,6 +177,8 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
 
         (env_state, episode_return), (data, finished) = jax.lax.scan(
             one_unroll, (env_state, episode_return), jax.random.split(key, unrolls))
+        if not config.bonus_in_rollout:
+            data = data._replace(bonus=_batch_bonus(bonus_state, data))
         done = data.done > 0
         metrics = {"train/episode_return_sum": jnp.sum(jnp.where(done, finished, 0.0)),
                    "train/episodes": done.sum().astype(jnp.float32)}
