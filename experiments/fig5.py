@@ -148,8 +148,9 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
                                          episode_return=evals["eval/episode_return"].tolist()))
                 print(f"eval {len(meta['rows'])}/{config.num_evals}: step {step:,}, mean return "
                       f"{np.mean(meta['rows'][-1]['task_return']):.1f}", flush=True)
-            meta["eval_s"] += time.time() - t
-            print(f"  (a batch of evals in {time.time() - t:.1f} s)", flush=True)
+            flush_s = time.time() - t
+            meta["eval_s"] += flush_s
+            print(f"  (a batch of evals in {flush_s:.1f} s)", flush=True)
         if progress_dir:
             extras, queue_meta = queue.saved()
             meta.update(queue_meta)

@@ -139,7 +139,8 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         return normalizer.normalize(stats, obs) if config.normalize_observations else obs
 
     def _env_step(params, obs_stats, bonus_state, carry, key):
-        """One step of the B training envs, with the bonus on the true next state."""
+        """One step of the B training envs, with the bonus on the true next state (zeros
+        with bonus_in_rollout=false: `_rollout` scores it after the scan)."""
         env_state, episode_return = carry
         logits = policy_net.apply(params["policy"], _normalize(obs_stats, env_state.obs))
         raw_action = networks.sample_raw(key, logits)
