@@ -102,6 +102,10 @@ class TrainConfig:
     # the bonus reads is fixed during a rollout, so both give the same numbers; only the
     # cost differs (bench_train's agpo_if_batch row).
     bonus_in_rollout: bool = True
+    # Score the detectors with no loops in the compiled score: the forest's trees all at
+    # once with their descents unrolled, and the calibration's search unrolled. Same
+    # numbers up to float rounding; only the cost differs (bench_train's agpo_if_unroll row).
+    detector_unroll: bool = False
     # POfD discriminator.
     disc_hidden: Tuple[int, ...] = (64, 64)
     disc_steps: int = 5

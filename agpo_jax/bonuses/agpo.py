@@ -56,9 +56,12 @@ class AGPOState:
 
 
 def make_detector(config) -> detectors.Detector:
+    unroll = config.detector_unroll
     if config.detector == "iforest":
-        return detectors.make("iforest", n_trees=config.n_trees, sample_size=config.sample_size)
-    return detectors.make("ocsvm", nu=config.ocsvm_nu, max_samples=config.ocsvm_samples)
+        return detectors.make("iforest", unroll=unroll, n_trees=config.n_trees,
+                              sample_size=config.sample_size)
+    return detectors.make("ocsvm", unroll=unroll, nu=config.ocsvm_nu,
+                          max_samples=config.ocsvm_samples)
 
 
 def _masked_stats(x, mask):
@@ -89,7 +92,8 @@ def score_standardized(detector, fitted: Standardized, x) -> jax.Array:
     if fitted.quantiles.shape[0] == 0:
         return raw
     n_valid = jnp.maximum(jnp.isfinite(fitted.quantiles).sum(), 1)
-    below = jnp.searchsorted(fitted.quantiles, raw, side="right")
+    below = jnp.searchsorted(fitted.quantiles, raw, side="right",
+                             method="scan_unrolled" if detector.unroll else "scan")
     return below.astype(jnp.float32) / n_valid
 
 
