@@ -14,8 +14,9 @@ The score is s(x) = 2^(-E[h(x)] / c(psi)) (Liu et al. 2008, Eq. 2).
 
 `score(..., unroll=True)` traverses every tree at once with the descent unrolled, so
 the compiled score holds no loop. The numbers are the same up to float rounding of
-the mean; what differs is the cost: a loop step costs a kernel launch on a GPU, and
-JAX's docs say the same of `jnp.searchsorted`'s unrolled method.
+the mean; only the cost differs. On a GPU each loop step may cost its own launches
+(JAX's docs call `jnp.searchsorted`'s unrolled method the faster one there); on a CPU
+the loops measured cheaper. bench_train's `agpo_if_unroll` rows measure it on the GPU.
 """
 
 from __future__ import annotations
