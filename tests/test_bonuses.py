@@ -9,6 +9,7 @@ from agpo_jax.bonuses import BonusBatch, make_agpo_bonus, make_pofd_bonus, make_
 from agpo_jax.config import TrainConfig
 from agpo_jax.demos import resolve_demos
 from agpo_jax.trainer import bc, networks
+from conftest import compiled_loops
 
 OBS, ACT = 2, 2
 
@@ -58,8 +59,7 @@ def test_agpo_bonus_with_unrolled_detectors_is_the_same_and_loop_free(demos, det
         bonus = make_agpo_bonus(TrainConfig(**base, detector_unroll=unroll), demos.pairs(), OBS)
         state = bonus.warmup(jax.random.PRNGKey(1), bonus.init(jax.random.PRNGKey(0)),
                              random_batch(jax.random.PRNGKey(2)))
-        compute = jax.jit(bonus.compute).lower(state, batch.obs, batch.action, batch.next_obs)
-        loops.append(compute.compile().as_text().count(" while("))
+        loops.append(compiled_loops(bonus.compute, state, batch.obs, batch.action, batch.next_obs))
         bonuses.append(np.asarray(bonus.compute(state, batch.obs, batch.action, batch.next_obs)))
     assert np.std(bonuses[0]) > 0.01
     # Float rounding of the trees' mean may move a score past a calibration quantile it

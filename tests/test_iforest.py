@@ -7,7 +7,7 @@ from sklearn.ensemble import IsolationForest
 from sklearn.metrics import roc_auc_score
 
 from agpo_jax.detectors import iforest
-from conftest import anomaly_datasets
+from conftest import anomaly_datasets, compiled_loops
 
 SEEDS = 5
 
@@ -111,11 +111,6 @@ def test_jit_vmap_scan_agree():
     np.testing.assert_allclose(np.asarray(scanned[1]), np.asarray(vmapped[1][:5]), rtol=1e-6)
 
 
-def _loops(fn, *args):
-    """The number of while loops XLA compiled fn into, nested ones included."""
-    return jax.jit(fn).lower(*args).compile().as_text().count(" while(")
-
-
 def test_unrolled_score_equals_looped_score_and_holds_no_loop():
     x = jax.random.normal(jax.random.PRNGKey(0), (400, 4))
     params = iforest.fit(jax.random.PRNGKey(1), x, n_trees=60)  # more than one tree_batch
@@ -125,8 +120,8 @@ def test_unrolled_score_equals_looped_score_and_holds_no_loop():
     assert unrolled.shape == (3, 70)
     assert float(jnp.std(looped)) > 0.01  # the scores are not all alike
     np.testing.assert_allclose(np.asarray(unrolled), np.asarray(looped), rtol=1e-6)
-    assert _loops(lambda p, q: iforest.score(p, q), params, queries) > 0
-    assert _loops(lambda p, q: iforest.score(p, q, unroll=True), params, queries) == 0
+    assert compiled_loops(lambda p, q: iforest.score(p, q), params, queries) > 0
+    assert compiled_loops(lambda p, q: iforest.score(p, q, unroll=True), params, queries) == 0
 
 
 def test_make_binds_unroll_to_the_score_and_names_a_bad_value():
@@ -136,7 +131,7 @@ def test_make_binds_unroll_to_the_score_and_names_a_bad_value():
     det = detectors.make("iforest", unroll=True, n_trees=10)
     assert det.unroll and not detectors.make("iforest", n_trees=10).unroll
     params = det.fit(jax.random.PRNGKey(1), x)
-    assert _loops(det.score, params, x) == 0
+    assert compiled_loops(det.score, params, x) == 0
     np.testing.assert_allclose(np.asarray(det.score(params, x)),
                                np.asarray(iforest.score(params, x)), rtol=1e-6)
     svm = detectors.make("ocsvm", unroll=True, max_samples=64)  # no loop to unroll: fit settings only

@@ -56,12 +56,11 @@ class AGPOState:
 
 
 def make_detector(config) -> detectors.Detector:
-    unroll = config.detector_unroll
     if config.detector == "iforest":
-        return detectors.make("iforest", unroll=unroll, n_trees=config.n_trees,
-                              sample_size=config.sample_size)
-    return detectors.make("ocsvm", unroll=unroll, nu=config.ocsvm_nu,
-                          max_samples=config.ocsvm_samples)
+        settings = dict(n_trees=config.n_trees, sample_size=config.sample_size)
+    else:
+        settings = dict(nu=config.ocsvm_nu, max_samples=config.ocsvm_samples)
+    return detectors.make(config.detector, unroll=config.detector_unroll, **settings)
 
 
 def _masked_stats(x, mask):
