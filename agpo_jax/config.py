@@ -100,8 +100,10 @@ class TrainConfig:
     # Where the bonus is scored: in every step of the rollout's scan (true), or once after
     # it on the whole [U, T, B] batch, one unroll of T*B rows at a time (false). The state
     # the bonus reads is fixed during a rollout, so both give the same numbers; only the
-    # cost differs (bench_train's agpo_if_batch row).
-    bonus_in_rollout: bool = True
+    # cost differs. False since session 15: on an H200 AGPO (iforest) trained at 79,477
+    # steps/s scoring after the rollout against 72,387 in the scan, with PPO at 81,601, in
+    # one call (experiments/results/bench_train.md, run 5; bench_train's agpo_if_scan row).
+    bonus_in_rollout: bool = False
     # Score the detectors with no loops in the compiled score: the forest's trees all at
     # once with their descents unrolled, and the calibration's search unrolled. Same
     # numbers up to float rounding; only the cost differs (bench_train's agpo_if_unroll row).

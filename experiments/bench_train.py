@@ -10,9 +10,10 @@ Rows, each in its own subprocess so that its peak GPU memory is its own:
   pieces_ppo, pieces_agpo_if, pieces_agpo_svm (not in the default set)
              each compiled piece of one update timed apart (rollout, bonus update,
              learn = GAE + epochs x minibatches, evaluate), to show where the time goes
-  agpo_if_batch, pieces_agpo_if_batch (not in the default set) agpo_if and its pieces with
-             bonus_in_rollout=false: the bonus scored once after each rollout
-  agpo_if_unroll, agpo_if_batch_unroll (not in the default set) agpo_if, and agpo_if_batch,
+  agpo_if_scan, pieces_agpo_if_scan (not in the default set) agpo_if and its pieces with
+             bonus_in_rollout=true: the bonus scored in every step of the rollout's scan
+             (the default until session 15; agpo_if scores it once after each rollout)
+  agpo_if_unroll, agpo_if_scan_unroll (not in the default set) agpo_if, and agpo_if_scan,
              with detector_unroll=true: scores with no loops in them
   eval_batch (not in the default set) one eval alone, then the preset's config.eval_batch
              evals in one vmapped program (what trainer.train, fig5.py, make_demos.py
@@ -252,7 +253,7 @@ def row_brax(env_name, steps, tiny):
             "envs": config.num_envs, "seeds": 1, "eval_return": float(last.get("eval/episode_reward", 0))}
 
 
-_AFTER_ROLLOUT = (("bonus_in_rollout", False),)
+_IN_SCAN = (("bonus_in_rollout", True),)
 _UNROLLED = (("detector_unroll", True),)
 
 # row name -> (function, extra arguments after (env_name, steps, tiny))
@@ -262,12 +263,13 @@ _ROW_FUNCTIONS = {
     "agpo_svm": (row_ours, ("agpo", "ocsvm")), "agpo_if_5": (row_ours, ("agpo", "iforest", 5)),
     "pieces_ppo": (row_pieces, ("ppo",)), "pieces_agpo_if": (row_pieces, ("agpo", "iforest")),
     "pieces_agpo_svm": (row_pieces, ("agpo", "ocsvm")), "eval_batch": (row_eval_batch, ()),
-    # The bonus scored once after each rollout instead of in every step of its scan, and
-    # the detectors' scores with their loops unrolled (config.detector_unroll).
-    "agpo_if_batch": (row_ours, ("agpo", "iforest", 1, _AFTER_ROLLOUT)),
-    "pieces_agpo_if_batch": (row_pieces, ("agpo", "iforest", _AFTER_ROLLOUT)),
+    # The bonus scored in every step of the rollout's scan instead of once after it (the
+    # default until session 15), and the detectors' scores with their loops unrolled
+    # (config.detector_unroll).
+    "agpo_if_scan": (row_ours, ("agpo", "iforest", 1, _IN_SCAN)),
+    "pieces_agpo_if_scan": (row_pieces, ("agpo", "iforest", _IN_SCAN)),
     "agpo_if_unroll": (row_ours, ("agpo", "iforest", 1, _UNROLLED)),
-    "agpo_if_batch_unroll": (row_ours, ("agpo", "iforest", 1, _AFTER_ROLLOUT + _UNROLLED)),
+    "agpo_if_scan_unroll": (row_ours, ("agpo", "iforest", 1, _IN_SCAN + _UNROLLED)),
 }
 
 

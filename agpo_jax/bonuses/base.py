@@ -1,4 +1,4 @@
-"""The bonus interface: what the trainer adds to the env reward, computed inside the rollout scan.
+"""The bonus interface: what the trainer adds to the env reward, computed inside the compiled rollout.
 
 A `Bonus` is a NamedTuple of pure functions, in the shape of an optax transform:
 
@@ -9,8 +9,10 @@ A `Bonus` is a NamedTuple of pure functions, in the shape of an optax transform:
         Called once with a rollout of the initial policy, before any update
         (Algorithm 1, lines 5-6: A_q's first fit).
     compute(state, obs, action, next_obs) -> bonus [B]
-        Called at every env step inside the compiled rollout, on the true next
-        observation (before any auto-reset). `action` is the env action.
+        Called inside the compiled rollout, on the true next observation (before any
+        auto-reset); `action` is the env action. By default once after the rollout's
+        scan, on each unroll's T * B transitions; with `bonus_in_rollout` at every env
+        step in the scan. `state` is fixed during a rollout, so both give the same bonus.
     update(key, state, batch, update_index) -> (state, metrics)
         Called after each rollout, before the PPO epochs.
 
