@@ -7,6 +7,8 @@ batch 256, 8 minibatches, 4 epochs, seed 0) for N updates, then one more rollout
 trained policy, whose states are summarised.
 
     python experiments/results/fig5/cartpole_probe/probe.py [updates]
+    python experiments/results/fig5/cartpole_probe/probe.py updates demo5   # part 2 only,
+        agpo-iforest on another demo set (a --demo-mix value)
 """
 import sys
 
@@ -23,10 +25,11 @@ from agpo_jax.presets import preset
 TASK = "cartpole_swingup_sparse"
 
 
-def config(method):
+def config(method, demo_mix=""):
     values = dict(preset(TASK))
     values.update(method=method, detector="iforest", num_envs=256, batch_size=256,
-                  num_minibatches=8, update_epochs=4, total_steps=2_000_000, num_evals=20)
+                  num_minibatches=8, update_epochs=4, total_steps=2_000_000, num_evals=20,
+                  demo_mix=demo_mix)
     return TrainConfig(env=TASK, **values)
 
 
@@ -50,8 +53,8 @@ def landscape():
             print(f"  {name}, action {a:+.1f}: {density([state + [a]])[0]:.3f}")
 
 
-def trained(method, updates):
-    cfg = config(method)
+def trained(method, updates, demo_mix=""):
+    cfg = config(method, demo_mix)
     trainer = methods.build(cfg)
     hparams = cfg.hparams()
     state = trainer.init(jax.random.PRNGKey(0), hparams)
@@ -62,7 +65,7 @@ def trained(method, updates):
     obs, act = np.asarray(data.obs).reshape(-1, 5), np.asarray(data.action).reshape(-1)
     print(f"  {method}: a rollout of {obs.shape[0]:,} steps", flush=True)
     goal = (np.abs(obs[:, 0]) <= 0.25) & (obs[:, 1] >= 0.995)
-    print(f"  {method}, {updates} x {cfg.steps_per_eval:,} steps: pole cos mean {obs[:, 1].mean():+.3f}, "
+    print(f"  {method}{' on ' + demo_mix if demo_mix else ''}, {updates} x {cfg.steps_per_eval:,} steps: pole cos mean {obs[:, 1].mean():+.3f}, "
           f"cos > 0 in {np.mean(obs[:, 1] > 0):.3f} of states, in the reward region {goal.mean():.4f}, "
           f"|pole angular velocity| mean {np.abs(obs[:, 4]).mean():.2f}, |action| mean {np.abs(act).mean():.3f}, "
           f"bonus mean {float(np.mean(data.bonus)):.3f}", flush=True)
@@ -70,6 +73,9 @@ def trained(method, updates):
 
 if __name__ == "__main__":
     updates = int(sys.argv[1]) if len(sys.argv) > 1 else 10
+    if len(sys.argv) > 2:
+        trained("agpo", updates, sys.argv[2])
+        sys.exit()
     landscape()
     print("Part 2: the learner's states in one rollout of its policy after training")
     for method in ("ppo", "agpo"):
