@@ -25,9 +25,10 @@ from agpo_jax.presets import preset
 TASK = "cartpole_swingup_sparse"
 
 
-def config(method, demo_mix=""):
+def config(method, demo_mix="", detector="iforest"):
+    """The preset at the CPU scale of this probe (and of diag.py beside it)."""
     values = dict(preset(TASK))
-    values.update(method=method, detector="iforest", num_envs=256, batch_size=256,
+    values.update(method=method, detector=detector, num_envs=256, batch_size=256,
                   num_minibatches=8, update_epochs=4, total_steps=2_000_000, num_evals=20,
                   demo_mix=demo_mix)
     return TrainConfig(env=TASK, **values)
