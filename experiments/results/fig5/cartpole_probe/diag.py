@@ -11,8 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from agpo_jax import methods
-from probe import config
+from probe import config, updates_of
 
 SHOWN = ("bonus", "train/env", "train/episode_return", "train/policy", "train/entropy",
          "train/grad", "train/value")
@@ -20,12 +19,7 @@ SHOWN = ("bonus", "train/env", "train/episode_return", "train/policy", "train/en
 if __name__ == "__main__":
     method, detector, updates = sys.argv[1], sys.argv[2], int(sys.argv[3])
     cfg = config(method, detector=detector)
-    trainer = methods.build(cfg)
-    hparams = cfg.hparams()
-    state = trainer.init(jax.random.PRNGKey(0), hparams)
-    advance = jax.jit(trainer.advance)
-    for i in range(updates):
-        state, metrics, _ = advance(state, hparams)
+    for i, (_, state, metrics) in enumerate(updates_of(cfg, updates)):
         finite = all(bool(jnp.isfinite(x).all()) for x in jax.tree.leaves(state.params))
         print(i, "finite", finite, {k: round(float(np.mean(v)), 4) for k, v in metrics.items()
                                     if k.startswith(SHOWN)}, flush=True)

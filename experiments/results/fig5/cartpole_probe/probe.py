@@ -54,14 +54,21 @@ def landscape():
             print(f"  {name}, action {a:+.1f}: {density([state + [a]])[0]:.3f}")
 
 
-def trained(method, updates, demo_mix=""):
-    cfg = config(method, demo_mix)
+def updates_of(cfg, updates):
+    """Trains cfg from seed 0, yielding (trainer, state, metrics) after each update."""
     trainer = methods.build(cfg)
     hparams = cfg.hparams()
     state = trainer.init(jax.random.PRNGKey(0), hparams)
     advance = jax.jit(trainer.advance)
     for _ in range(updates):
         state, metrics, _ = advance(state, hparams)
+        yield trainer, state, metrics
+
+
+def trained(method, updates, demo_mix=""):
+    cfg = config(method, demo_mix)
+    for trainer, state, _ in updates_of(cfg, updates):
+        pass
     data = jax.jit(trainer.pieces["rollout"])(state)
     obs, act = np.asarray(data.obs).reshape(-1, 5), np.asarray(data.action).reshape(-1)
     print(f"  {method}: a rollout of {obs.shape[0]:,} steps", flush=True)
