@@ -25,6 +25,11 @@ from agpo_jax.presets import preset
 TASK = "cartpole_swingup_sparse"
 
 
+def in_reward_region(obs):
+    """Where the sparse task rewards (Playground's: cart within 0.25, pole cos >= 0.995)."""
+    return (np.abs(obs[:, 0]) <= 0.25) & (obs[:, 1] >= 0.995)
+
+
 def config(method, demo_mix="", detector="iforest"):
     """The preset at the CPU scale of this probe (and of diag.py beside it)."""
     values = dict(preset(TASK))
@@ -41,7 +46,7 @@ def landscape():
     fitted = fit_standardized(detector, jax.random.PRNGKey(0), jnp.asarray(demos.pairs()))
     density = lambda x: 1.0 - np.asarray(score_standardized(detector, fitted, jnp.asarray(x, jnp.float32)))
     d, o = density(demos.pairs()), demos.obs
-    goal = (np.abs(o[:, 0]) <= 0.25) & (o[:, 1] >= 0.995)  # the sparse reward's region
+    goal = in_reward_region(o)
     print("Part 1: 1 - A_d, A_d fitted on the default demo set", demos.pairs().shape)
     for k in range(4):
         print(f"  demo pairs of Source {k + 1}: {d[demos.source == k].mean():.3f}")
@@ -72,7 +77,7 @@ def trained(method, updates, demo_mix=""):
     data = jax.jit(trainer.pieces["rollout"])(state)
     obs, act = np.asarray(data.obs).reshape(-1, 5), np.asarray(data.action).reshape(-1)
     print(f"  {method}: a rollout of {obs.shape[0]:,} steps", flush=True)
-    goal = (np.abs(obs[:, 0]) <= 0.25) & (obs[:, 1] >= 0.995)
+    goal = in_reward_region(obs)
     print(f"  {method}{' on ' + demo_mix if demo_mix else ''}, {updates} x {cfg.steps_per_eval:,} steps: pole cos mean {obs[:, 1].mean():+.3f}, "
           f"cos > 0 in {np.mean(obs[:, 1] > 0):.3f} of states, in the reward region {goal.mean():.4f}, "
           f"|pole angular velocity| mean {np.abs(obs[:, 4]).mean():.2f}, |action| mean {np.abs(act).mean():.3f}, "
