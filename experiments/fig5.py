@@ -8,7 +8,8 @@ skipped, so the grid fills over many sessions.
 
     python experiments/fig5.py --task halfcheetah --method agpo-iforest
     python experiments/fig5.py --list                       # what is done, what is left
-    python experiments/fig5.py --plot                       # PNG per task, mean ± std over seeds
+    python experiments/fig5.py --plot    # PNGs, mean ± std over seeds: fig5/<task>.png (curves),
+                                         # table3/<task>.png (Fig. 7), beta/<task>__<method>.png
 
 A cell too long for one device call (10 minutes) runs in several: with `--time-budget`
 it stops before an eval that would not fit, keeping its progress (the train state
@@ -198,8 +199,7 @@ def plot(results):
             continue
         fig, ax = plt.subplots(figsize=(6, 4))
         for method, path in cells:
-            with open(path) as f:
-                rec = json.load(f)
+            rec = _read(path)
             steps = np.array(rec["steps"])
             returns = np.array(rec["task_return"])
             mean, std = returns.mean(1), returns.std(1)
@@ -216,6 +216,102 @@ def plot(results):
         fig.savefig(out, dpi=100)
         plt.close(fig)
         written.append(out)
+    return written + plot_table3(results, plt) + plot_beta(results, plt)
+
+
+def _read(path):
+    with open(path) as f:
+        return json.load(f)
+
+
+def table3_points(task: str, results: str = RESULTS):
+    """Fig. 7's points for one task: {method: [(demo set, final mean, final std, seeds)]},
+    Demo 1 to Demo 5 in order, for every method with a Table 3 cell. Where the task's
+    default demo set is Table 3's Demo 1 (5 trajectories per source), the Fig. 5 cell is
+    that column, so Demo 1 needs no cell of its own."""
+    from agpo_jax.demos import DEFAULT_MIX, TABLE3, pool_name
+
+    default_is_demo1 = tuple(DEFAULT_MIX.get(pool_name(task), (5, 5, 5, 5))) == TABLE3["demo1"]
+    points = {}
+    for method in METHODS:
+        paths = {name: cell_path(task, method, results, demo_mix=name) for name in TABLE3}
+        if not any(os.path.exists(p) for p in paths.values()):
+            continue  # no Table 3 cell: the Fig. 5 cell alone is no Fig. 7 line
+        if not os.path.exists(paths["demo1"]) and default_is_demo1:
+            paths["demo1"] = cell_path(task, method, results)
+        points[method] = [(name, rec["final_mean"], rec["final_std"], rec["seeds"])
+                          for name, rec in ((n, _read(p)) for n, p in paths.items()
+                                            if os.path.exists(p))]
+    return points
+
+
+def demo_set_return(task: str, name: str):
+    """The mean return of the demo set `name` as the trainer draws it, or None without a pool."""
+    from agpo_jax import demos
+
+    try:
+        return demos.mix(demos.shipped_pool(task), demos.parse_mix(name), seed=0).mean_return()
+    except demos.DemoError:
+        return None
+
+
+def plot_table3(results, plt):
+    """table3/<task>.png: the final return of each method against the demo set (Fig. 7)."""
+    from agpo_jax.demos import TABLE3
+
+    written = []
+    names = list(TABLE3)
+    for task in TASKS + ("maze",):
+        points = table3_points(task, results)
+        if not points:
+            continue
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for method, rows in points.items():
+            x = [names.index(name) for name, *_ in rows]
+            ax.errorbar(x, [r[1] for r in rows], yerr=[r[2] for r in rows], marker="o",
+                        capsize=3, label=f"{method} ({', '.join(sorted({str(r[3]) for r in rows}))} seeds)")
+        labels = []
+        for name in names:
+            mean = demo_set_return(task, name)
+            labels.append(f"Demo {name[-1]}" + (f"\n{mean:.4g}" if mean is not None else ""))
+        ax.set_xticks(range(len(names)), labels)
+        ax.set_xlabel("demo set (its mean return)")
+        ax.set_ylabel("final eval task return, mean ± std over seeds")
+        ax.set_title(f"{task}: Table 3 / Fig. 7")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        out = os.path.join(os.path.dirname(results), "table3", f"{task}.png")
+        fig.savefig(out, dpi=100)
+        plt.close(fig)
+        written.append(out)
+    return written
+
+
+def plot_beta(results, plt):
+    """beta/<task>__<method>.png: the final return against beta, mean ± std over seeds."""
+    written = []
+    for task in TASKS + ("maze",):
+        for method in METHODS:
+            path = cell_path(task, method, results, beta_sweep="any")
+            if not os.path.exists(path):
+                continue
+            rec = _read(path)
+            betas = sorted(rec["final_by_beta"], key=float)
+            x = [float(b) for b in betas]
+            fig, ax = plt.subplots(figsize=(5, 3.5))
+            ax.errorbar(x, [rec["final_by_beta"][b]["mean"] for b in betas],
+                        yerr=[rec["final_by_beta"][b]["std"] for b in betas], marker="o", capsize=3)
+            if min(x) > 0:
+                ax.set_xscale("log")
+            ax.set_xlabel("beta (bonus_scale)")
+            ax.set_ylabel("final eval task return")
+            ax.set_title(f"{task} {method}: {rec['seeds']} seeds per beta, "
+                         f"{rec['env_steps_per_seed'] / 1e6:.3g}M steps", fontsize=9)
+            fig.tight_layout()
+            out = os.path.splitext(path)[0] + ".png"
+            fig.savefig(out, dpi=100)
+            plt.close(fig)
+            written.append(out)
     return written
 
 
@@ -247,6 +343,8 @@ def main(argv=None):
         for task in TASKS:
             done = [m for m in METHODS if os.path.exists(cell_path(task, m, args.results))]
             print(f"{task:26s} done: {', '.join(done) or '-'}")
+            for method, rows in table3_points(task, args.results).items():
+                print(f"{'':26s} table3 {method}: {', '.join(r[0] for r in rows)}")
         return None
     if args.plot:
         for path in plot(args.results):

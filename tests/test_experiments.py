@@ -146,6 +146,21 @@ def test_fig5_beta_sweep_and_demo_mix_cells(tmp_path):
     record = fig5.main(base + ["--demo-mix", "demo3"])
     assert record["config"]["demo_mix"] == "demo3"
     assert (tmp_path / "table3" / "maze__agpo-iforest__demo3.json").exists()
+    # Fig. 7: the maze's default set is Table 3's Demo 1, so its Fig. 5 cell is that column.
+    results.mkdir()
+    with open(results / "maze__agpo-iforest.json", "w") as f:
+        json.dump(dict(final_mean=1.5, final_std=0.5, seeds=2, steps=[160, 320],
+                       task_return=[[1.0, 0.0], [2.0, 1.0]]), f)
+    points = fig5.table3_points("maze", str(results))
+    assert list(points) == ["agpo-iforest"]
+    assert [p[0] for p in points["agpo-iforest"]] == ["demo1", "demo3"]
+    assert points["agpo-iforest"][0][1:] == (1.5, 0.5, 2)
+    assert points["agpo-iforest"][1][1] == record["final_mean"]
+    # Demo 5 (Source 1 only) draws better demos than Demo 1 (a quarter from Source 1).
+    assert fig5.demo_set_return("maze", "demo5") > fig5.demo_set_return("maze", "demo1")
+    assert fig5.main(["--plot", "--results", str(results)]) is None
+    for png in ("fig5/maze.png", "table3/maze.png", "beta/maze__agpo-iforest.png"):
+        assert (tmp_path / png).stat().st_size > 0, png
 
 
 def test_make_demos_resumes_training_across_calls(tmp_path):
