@@ -292,7 +292,7 @@ def plot_beta(results, plt):
     written = []
     for task in TASKS + ("maze",):
         for method in METHODS:
-            path = cell_path(task, method, results, beta_sweep="any")
+            path = cell_path(task, method, results, beta_sweep="sweep")  # any betas: one file
             if not os.path.exists(path):
                 continue
             rec = _read(path)
