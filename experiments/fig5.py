@@ -229,9 +229,9 @@ def table3_points(task: str, results: str = RESULTS):
     Demo 1 to Demo 5 in order, for every method with a Table 3 cell. Where the task's
     default demo set is Table 3's Demo 1 (5 trajectories per source), the Fig. 5 cell is
     that column, so Demo 1 needs no cell of its own."""
-    from agpo_jax.demos import DEFAULT_MIX, TABLE3, pool_name
+    from agpo_jax.demos import TABLE3, default_mix
 
-    default_is_demo1 = tuple(DEFAULT_MIX.get(pool_name(task), (5, 5, 5, 5))) == TABLE3["demo1"]
+    default_is_demo1 = default_mix(task) == TABLE3["demo1"]
     points = {}
     for method in METHODS:
         paths = {name: cell_path(task, method, results, demo_mix=name) for name in TABLE3}
@@ -250,7 +250,7 @@ def demo_set_return(task: str, name: str):
     from agpo_jax import demos
 
     try:
-        return demos.mix(demos.shipped_pool(task), demos.parse_mix(name), seed=0).mean_return()
+        return demos.shipped_set(task, name).mean_return()
     except demos.DemoError:
         return None
 

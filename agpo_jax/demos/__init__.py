@@ -70,6 +70,19 @@ def shipped_pool(env_name: str, obs_size=None, action_size=None) -> Demos:
     return load(path, obs_size, action_size)
 
 
+def shipped_set(env_name: str, demo_mix: str = "", obs_size=None, action_size=None) -> Demos:
+    """The set drawn from the shipped pool: `demo_mix` ('5,5,5,5' or 'demo1'..'demo5'), else
+    the task's default (Table 2), always with seed 0 so that every run sees the same set."""
+    pool = shipped_pool(env_name, obs_size, action_size)
+    counts = parse_mix(demo_mix) if demo_mix else default_mix(env_name)
+    return mix(pool, counts, seed=0)
+
+
+def default_mix(env_name: str) -> tuple:
+    """Trajectories per source in the task's default demo set (5 per source if unlisted)."""
+    return tuple(DEFAULT_MIX.get(pool_name(env_name), (5, 5, 5, 5)))
+
+
 def resolve_demos(config, obs_size: int, action_size: int) -> Demos:
     """The demo set a config asks for: --demos PATH, else the shipped pool, mixed."""
     if config.demos:
@@ -77,13 +90,10 @@ def resolve_demos(config, obs_size: int, action_size: int) -> Demos:
         if config.demo_mix:
             demos = mix(demos, parse_mix(config.demo_mix), seed=config.seed)
         return demos
-    pool = shipped_pool(config.env, obs_size, action_size)
-    counts = parse_mix(config.demo_mix) if config.demo_mix else DEFAULT_MIX.get(
-        pool_name(config.env), (5, 5, 5, 5))
-    return mix(pool, counts, seed=0)
+    return shipped_set(config.env, config.demo_mix, obs_size, action_size)
 
 
 __all__ = ["DATA_DIR", "DEFAULT_MIX", "POOL_COUNTS", "TABLE3", "DemoError", "Demos",
-           "from_trajectories", "load", "mix", "parse_mix", "pool_name", "pool_path",
-           "resolve_demos", "save", "select_trajectories", "shipped_pool", "sources_path",
-           "validate"]
+           "default_mix", "from_trajectories", "load", "mix", "parse_mix", "pool_name",
+           "pool_path", "resolve_demos", "save", "select_trajectories", "shipped_pool",
+           "shipped_set", "sources_path", "validate"]
