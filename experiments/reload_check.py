@@ -1,8 +1,8 @@
 """Reload the source policies shipped with a pool and check that they reproduce its returns.
 
-    python experiments/reload_check.py --tasks cartpole_swingup,reacher,halfcheetah --episodes 20 --out DIR
+    python experiments/reload_check.py --tasks cartpole_swingup,reacher --episodes 20 --out DIR
 
-For each task, every source in `agpo_jax/data/<task>_sources.npz` is loaded with
+Without `--tasks` it checks every task whose pool ships source policies. For each task, every source in `agpo_jax/data/<task>_sources.npz` is loaded with
 `agpo_jax.demos.policies.load_policy` and rolls out `--episodes` fresh deterministic
 episodes, with the task's preset episode length, in one compiled program. A source
 passes when its fresh mean return lies within 3 standard errors of the mean recorded in
@@ -43,10 +43,17 @@ def check_task(task: str, episodes: int, seed: int) -> dict:
                 made_on=dict(device=header.get("device"), commit=header.get("commit")))
 
 
+def shipped_tasks() -> list[str]:
+    """The tasks whose source policies ship: agpo_jax/data/<task>_sources.npz."""
+    from agpo_jax import demos
+    suffix = "_sources.npz"
+    return sorted(name[: -len(suffix)] for name in os.listdir(demos.DATA_DIR) if name.endswith(suffix))
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--tasks", default="cartpole_swingup,reacher,halfcheetah",
-                        help="comma-separated tasks whose pools ship source policies")
+    parser.add_argument("--tasks", default="",
+                        help="comma-separated tasks whose pools ship source policies (default: all)")
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--seed", type=int, default=7, help="for fresh episodes, unlike make_demos'")
     parser.add_argument("--out", default=None, help="folder for reload_check.json")
@@ -55,7 +62,8 @@ def main(argv=None):
         parser.error("--episodes must be at least 2 (a standard error needs two)")
     from agpo_jax import demos
     from agpo_jax.demos import policies
-    for task in args.tasks.split(","):
+    tasks = args.tasks.split(",") if args.tasks else shipped_tasks()
+    for task in tasks:
         if not os.path.exists(demos.sources_path(task)):
             parser.error(f"--tasks: no source policies ship for {task!r} "
                          f"({demos.sources_path(task)} is missing)")
@@ -63,7 +71,7 @@ def main(argv=None):
 
     device = str(jax.devices()[0].device_kind)
     results = []
-    for task in args.tasks.split(","):
+    for task in tasks:
         result = check_task(task, args.episodes, args.seed)
         results.append(result)
         for check in result["checks"]:
