@@ -2,7 +2,8 @@
 
     python experiments/reload_check.py --tasks cartpole_swingup,reacher --episodes 20 --out DIR
 
-Without `--tasks` it checks every task whose pool ships source policies. For each task, every source in `agpo_jax/data/<task>_sources.npz` is loaded with
+Without `--tasks` it checks every task whose pool ships source policies. For each task,
+every source in `agpo_jax/data/<task>_sources.npz` is loaded with
 `agpo_jax.demos.policies.load_policy` and rolls out `--episodes` fresh deterministic
 episodes, with the task's preset episode length, in one compiled program. A source
 passes when its fresh mean return lies within 3 standard errors of the mean recorded in
