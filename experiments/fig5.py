@@ -211,17 +211,23 @@ def plot(results):
         dense = task in ("halfcheetah_sparse", "walker2d_sparse")
         ax.set_ylabel("eval task return" + (" (dense)" if dense else ""))
         ax.legend(fontsize=8)
-        fig.tight_layout()
-        out = os.path.join(results, f"{task}.png")
-        fig.savefig(out, dpi=100)
-        plt.close(fig)
-        written.append(out)
+        written.append(_save(fig, os.path.join(results, f"{task}.png")))
     return written + plot_table3(results, plt) + plot_beta(results, plt)
 
 
 def _read(path):
     with open(path) as f:
         return json.load(f)
+
+
+def _save(fig, out):
+    """Lay out, write and close one figure; returns its path."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
 
 
 def table3_points(task: str, results: str = RESULTS):
@@ -279,11 +285,7 @@ def plot_table3(results, plt):
         ax.set_ylabel("final eval task return, mean ± std over seeds")
         ax.set_title(f"{task}: Table 3 / Fig. 7")
         ax.legend(fontsize=8)
-        fig.tight_layout()
-        out = os.path.join(os.path.dirname(results), "table3", f"{task}.png")
-        fig.savefig(out, dpi=100)
-        plt.close(fig)
-        written.append(out)
+        written.append(_save(fig, os.path.join(os.path.dirname(results), "table3", f"{task}.png")))
     return written
 
 
@@ -307,11 +309,7 @@ def plot_beta(results, plt):
             ax.set_ylabel("final eval task return")
             ax.set_title(f"{task} {method}: {rec['seeds']} seeds per beta, "
                          f"{rec['env_steps_per_seed'] / 1e6:.3g}M steps", fontsize=9)
-            fig.tight_layout()
-            out = os.path.splitext(path)[0] + ".png"
-            fig.savefig(out, dpi=100)
-            plt.close(fig)
-            written.append(out)
+            written.append(_save(fig, os.path.splitext(path)[0] + ".png"))
     return written
 
 

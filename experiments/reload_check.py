@@ -45,10 +45,9 @@ def check_task(task: str, episodes: int, seed: int) -> dict:
 
 
 def shipped_tasks() -> list[str]:
-    """The tasks whose source policies ship: agpo_jax/data/<task>_sources.npz."""
+    """The tasks whose source policies ship (`demos.sources_path` exists)."""
     from agpo_jax import demos
-    suffix = "_sources.npz"
-    return sorted(name[: -len(suffix)] for name in os.listdir(demos.DATA_DIR) if name.endswith(suffix))
+    return sorted(task for task in demos.DEFAULT_MIX if os.path.exists(demos.sources_path(task)))
 
 
 def main(argv=None):
