@@ -239,10 +239,17 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         """T = R + beta * B, scaled: the reward the update learns from."""
         return hparams.reward_scaling * (data.reward + hparams.bonus_scale * data.bonus)
 
+    def _batch_values(params, obs_stats, obs):
+        """V of a rollout's observations, [T, B, obs] or [U, T, B, obs], one unroll at a time
+        (as `_batch_bonus` scores it): the hidden activations of the whole batch at once
+        would take gigabytes (cartpole's preset: 5 seeds x 983,040 steps x 256 wide)."""
+        apply = lambda o: value_net.apply(params["value"], _normalize(obs_stats, o))
+        return apply(obs) if obs.ndim < 4 else jax.lax.map(apply, obs)
+
     def _advantages(params, obs_stats, data, hparams):
         """Advantages and value targets of time-major unrolls: leaves [T, B] or [U, T, B]."""
-        values = value_net.apply(params["value"], _normalize(obs_stats, data.obs))
-        next_values = value_net.apply(params["value"], _normalize(obs_stats, data.next_obs))
+        values = _batch_values(params, obs_stats, data.obs)
+        next_values = _batch_values(params, obs_stats, data.next_obs)
         rewards = _learning_reward(data, hparams)
         over_unrolls = estimator
         for _ in range(rewards.ndim - 2):
@@ -272,7 +279,7 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         # [U, T, B, ...] -> sequences [U * B, T, ...], as Brax batches them.
         to_sequences = lambda x: jnp.swapaxes(x, 1, 2).reshape((-1, unroll) + x.shape[3:])
         if config.gae_per_minibatch:
-            final_values = value_net.apply(params["value"], _normalize(obs_stats, data.next_obs))
+            final_values = _batch_values(params, obs_stats, data.next_obs)
             sequences = jax.tree.map(to_sequences, (data, final_values))
         else:
             advantages, targets = _advantages(params, obs_stats, data, hparams)
