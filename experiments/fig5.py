@@ -8,6 +8,7 @@ skipped, so the grid fills over many sessions.
 
     python experiments/fig5.py --task halfcheetah --method agpo-iforest
     python experiments/fig5.py --list                       # what is done, what is left
+    python experiments/fig5.py --task halfcheetah --method pofd --memory   # GiB, no training
     python experiments/fig5.py --plot    # PNGs, mean ± std over seeds: fig5/<task>.png (curves),
                                          # table3/<task>.png (Fig. 7), beta/<task>__<method>.png
 
@@ -77,6 +78,41 @@ def cell_config(task: str, method: str, steps: int, overrides: dict):
                           **method_fields(method)})
 
 
+def programs(config, seeds, betas=None):
+    """The cell's vmapped programs: (keys, hparams, in_axes of init and advance). With
+    `betas`, ordered beta-major: [beta0 seed0, beta0 seed1, ..., beta1 seed0, ...]."""
+    import jax
+    import jax.numpy as jnp
+
+    keys = jax.random.split(jax.random.PRNGKey(config.seed), seeds)
+    hparams = config.hparams()
+    if not betas:
+        return keys, hparams, (0, None)
+    keys = jnp.tile(keys, (len(betas), 1))
+    hparams = jax.tree.map(lambda x: jnp.full(keys.shape[0], x), hparams)
+    hparams = hparams.replace(bonus_scale=jnp.repeat(jnp.asarray(betas, jnp.float32), seeds))
+    return keys, hparams, (0, 0)
+
+
+def cell_memory(task, method, seeds, steps, overrides, betas=None):
+    """Device memory of the cell's chunk program (`advance`), from XLA's compiled memory
+    analysis, without running it: bytes of the arguments (the train state), the outputs
+    and the temporaries. A card holds about memory / (arguments + temporaries) cells at once."""
+    import jax
+
+    from agpo_jax.methods import build
+
+    config = cell_config(task, method, steps, overrides)
+    trainer = build(config)
+    keys, hparams, in_axes = programs(config, seeds, betas)
+    state = jax.eval_shape(jax.vmap(trainer.init, in_axes=in_axes), keys, hparams)
+    analysis = jax.jit(jax.vmap(trainer.advance, in_axes=in_axes)).lower(
+        state, hparams).compile().memory_analysis()
+    return dict(argument_bytes=int(analysis.argument_size_in_bytes),
+                output_bytes=int(analysis.output_size_in_bytes),
+                temp_bytes=int(analysis.temp_size_in_bytes))
+
+
 def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_budget=None,
              progress_dir=None, t_start=None, eval_group=0):
     """One vmapped program: `seeds` seeds, or with `betas`, every beta x `seeds` seeds.
@@ -89,7 +125,6 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     chunk (and the batch of evals it would complete) that would not fit, and returns
     None. The cell's record is written only when all evals are done."""
     import jax
-    import jax.numpy as jnp
     import numpy as np
 
     import progress
@@ -101,15 +136,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     group = eval_group or config.eval_batch
     check_group(group, config.num_evals)  # before any compile
     trainer = build(config)
-    keys = jax.random.split(jax.random.PRNGKey(config.seed), seeds)
-    hparams = config.hparams()
-    if betas:  # programs ordered beta-major: [beta0 seed0, beta0 seed1, ..., beta1 seed0, ...]
-        keys = jnp.tile(keys, (len(betas), 1))
-        hparams = jax.tree.map(lambda x: jnp.full(keys.shape[0], x), hparams)
-        hparams = hparams.replace(bonus_scale=jnp.repeat(jnp.asarray(betas, jnp.float32), seeds))
-        in_axes = (0, 0)
-    else:
-        in_axes = (0, None)
+    keys, hparams, in_axes = programs(config, seeds, betas)
     t0 = time.time()
     state = jax.jit(jax.vmap(trainer.init, in_axes=in_axes))(keys, hparams)
     advance_fn = jax.vmap(trainer.advance, in_axes=in_axes)
@@ -333,6 +360,10 @@ def main(argv=None):
                         help="evaluate N chunks' policies in one batch (default: the largest "
                              "divisor of num_evals with N x num_eval_envs <= num_envs; see "
                              "experiments/eval_queue.py)")
+    parser.add_argument("--memory", action="store_true",
+                        help="compile the cell's chunk program and print its device memory "
+                             "(arguments, outputs, XLA temporaries) without training: how many "
+                             "cells fit on one card at once")
     parser.add_argument("--list", action="store_true")
     parser.add_argument("--plot", action="store_true")
     args = parser.parse_args(argv)
@@ -351,7 +382,7 @@ def main(argv=None):
     if not (args.task and args.method):
         parser.error("give --task and --method (or --list / --plot)")
     path = cell_path(args.task, args.method, args.results, args.demo_mix, args.beta_sweep)
-    if os.path.exists(path):
+    if os.path.exists(path) and not args.memory:
         print(f"{path} is already recorded; skipping")
         return None
     from agpo_jax.config import parse_assignments
@@ -365,6 +396,11 @@ def main(argv=None):
         overrides["demo_mix"] = args.demo_mix
     betas = [float(b) for b in args.beta_sweep.split(",")] if args.beta_sweep else None
     steps = args.steps or paper_steps(args.task)
+    if args.memory:
+        memory = cell_memory(args.task, args.method, args.seeds, steps, overrides, betas)
+        print(f"{args.task} {args.method}, {len(betas or [0]) * args.seeds} programs: " +
+              ", ".join(f"{k[:-6]} {v / 2**30:.2f} GiB" for k, v in memory.items()))
+        return memory
     folder = None if args.progress == "none" else (args.progress or progress_folder(path))
     record = run_cell(args.task, args.method, args.seeds, steps, overrides, args.results, betas,
                       args.time_budget, folder, t_start, args.eval_group)

@@ -377,3 +377,23 @@ def test_brax_reference_passes_brax_arguments_it_takes(monkeypatch, tmp_path):
     for bad in (["--seeds", "a"], ["--num-evals", "1"], ["--set", "bogus=1"]):
         with pytest.raises(SystemExit):
             brax_reference.main(bad + ["--out", str(out)])
+
+
+def test_fig5_memory_reports_the_cell_program_without_training(tmp_path, capsys):
+    """`--memory` compiles a cell's chunk program and reports its bytes; the trainer computes
+    V over a rollout one unroll at a time, so XLA's temporaries stay below the activations
+    of one hidden layer over the whole batch (the whole-batch V took 20 GB on cartpole)."""
+    import fig5
+    width, envs, unroll, unrolls = 512, 64, 16, 8
+    sets = {"num_envs": envs, "batch_size": envs, "unroll_length": unroll,
+            "num_minibatches": unrolls, "value_hidden": f"{width}", "update_epochs": 1,
+            "num_evals": 2, "n_trees": 5, "buffer_size": 64, "buffer_insert": 16}
+    argv = ["--task", "maze", "--method", "agpo-iforest", "--steps", "20480", "--memory",
+            "--results", str(tmp_path)] + [a for k, v in sets.items() for a in ("--set", f"{k}={v}")]
+    one = fig5.main(argv + ["--seeds", "1"])
+    assert "programs: argument" in capsys.readouterr().out
+    assert not any(tmp_path.iterdir())  # nothing trained, nothing written
+    whole_batch_layer = envs * unroll * unrolls * width * 4
+    assert 0 < one["temp_bytes"] < whole_batch_layer, one
+    four = fig5.main(argv + ["--seeds", "4"])
+    assert four["argument_bytes"] > 3 * one["argument_bytes"]
