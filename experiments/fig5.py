@@ -97,7 +97,9 @@ def programs(config, seeds, betas=None):
 def cell_memory(task, method, seeds, steps, overrides, betas=None):
     """Device memory of the cell's chunk program (`advance`), from XLA's compiled memory
     analysis, without running it: bytes of the arguments (the train state), the outputs
-    and the temporaries. A card holds about memory / (arguments + temporaries) cells at once."""
+    and the temporaries. A lower bound on a cell's process: on an H200, three cartpole cells
+    at 1.9 GiB each by this took 14.3 GB together in nvidia-smi (the CUDA contexts, the init
+    and eval programs and the allocator's slack come on top)."""
     import jax
 
     from agpo_jax.methods import build
