@@ -240,11 +240,11 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         return hparams.reward_scaling * (data.reward + hparams.bonus_scale * data.bonus)
 
     def _batch_values(params, obs_stats, obs):
-        """V of a rollout's observations, [T, B, obs] or [U, T, B, obs], one unroll at a time
-        (as `_batch_bonus` scores it): the hidden activations of the whole batch at once
-        would take gigabytes (cartpole's preset: 5 seeds x 983,040 steps x 256 wide)."""
-        apply = lambda o: value_net.apply(params["value"], _normalize(obs_stats, o))
-        return apply(obs) if obs.ndim < 4 else jax.lax.map(apply, obs)
+        """V of a rollout's observations [U, T, B, obs], one unroll at a time (as
+        `_batch_bonus` scores it): the hidden activations of the whole batch at once would
+        take gigabytes (cartpole's preset: 5 seeds x 983,040 steps x 256 wide)."""
+        return jax.lax.map(lambda o: value_net.apply(params["value"], _normalize(obs_stats, o)),
+                           obs)
 
     def _advantages(params, obs_stats, data, hparams):
         """Advantages and value targets of time-major unrolls: leaves [T, B] or [U, T, B]."""
