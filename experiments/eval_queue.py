@@ -29,18 +29,26 @@ def check_group(group: int, num_evals: int) -> None:
         raise ValueError(f"eval group {group}: give 1 to num_evals ({num_evals})")
 
 
+def snapshot_template(advance_fn, state, hparams, group: int):
+    """Zeros shaped as `group` stacked EvalSnapshots of `advance_fn` (leading [programs]),
+    found by `jax.eval_shape`, so nothing compiles; `state` may itself be shapes only."""
+    import jax
+    import jax.numpy as jnp
+
+    shape = jax.eval_shape(advance_fn, state, hparams)[2]
+    return jax.tree.map(lambda s: jnp.zeros((group,) + s.shape, s.dtype), shape)
+
+
 class EvalQueue:
     """Snapshots waiting for evaluation, and the compiled program that evaluates `group`."""
 
     def __init__(self, trainer, advance_fn, state, hparams, group: int):
         import jax
-        import jax.numpy as jnp
 
         config = trainer.config
         check_group(group, config.num_evals)
         self.group = group
-        shape = jax.eval_shape(advance_fn, state, hparams)[2]  # EvalSnapshot, leading [programs]
-        self.template = jax.tree.map(lambda s: jnp.zeros((group,) + s.shape, s.dtype), shape)
+        self.template = snapshot_template(advance_fn, state, hparams, group)
         self._evaluate = jax.jit(jax.vmap(jax.vmap(trainer.evaluate))).lower(self.template).compile()
         self.pending: List[Tuple[int, Any]] = []  # (env step, snapshot)
         self.flush_s = 0.0  # the slowest flush so far

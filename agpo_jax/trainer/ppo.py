@@ -247,13 +247,11 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
                            obs)
 
     def _advantages(params, obs_stats, data, hparams):
-        """Advantages and value targets of time-major unrolls: leaves [T, B] or [U, T, B]."""
+        """Advantages and value targets of time-major unrolls, leaves [U, T, B]."""
         values = _batch_values(params, obs_stats, data.obs)
         next_values = _batch_values(params, obs_stats, data.next_obs)
         rewards = _learning_reward(data, hparams)
-        over_unrolls = estimator
-        for _ in range(rewards.ndim - 2):
-            over_unrolls = jax.vmap(over_unrolls, in_axes=(0, 0, 0, 0, 0, None, None))
+        over_unrolls = jax.vmap(estimator, in_axes=(0, 0, 0, 0, 0, None, None))
         return over_unrolls(rewards, values, next_values, data.terminated, data.done,
                             hparams.discounting, hparams.gae_lambda)
 

@@ -1,6 +1,6 @@
 """Session 20: does a progress folder carried back from the GPU load into this checkout's
 cell? No compile: the train state's shapes come from `jax.eval_shape`, and the eval queue's
-template is built as `eval_queue.EvalQueue` builds it (without compiling its evaluate).
+template from `eval_queue.snapshot_template` (an `EvalQueue` would compile its evaluate).
 
     python experiments/results/progress_check/load_check.py TASK METHOD DEMO_MIX|- FOLDER
 """
@@ -13,6 +13,7 @@ import numpy as np
 sys.path.insert(0, "experiments")
 import fig5  # noqa: E402
 import progress  # noqa: E402
+from eval_queue import snapshot_template  # noqa: E402
 from agpo_jax.methods import build  # noqa: E402
 
 task, method, demo_mix, folder = sys.argv[1:5]
@@ -21,9 +22,8 @@ config = fig5.cell_config(task, method, fig5.paper_steps(task),
 trainer = build(config)
 keys, hparams, in_axes = fig5.programs(config, 5)
 state = jax.eval_shape(jax.vmap(trainer.init, in_axes=in_axes), keys, hparams)
-snapshot = jax.eval_shape(jax.vmap(trainer.advance, in_axes=in_axes), state, hparams)[2]
-template = jax.tree.map(lambda s: jax.ShapeDtypeStruct((config.eval_batch,) + s.shape, s.dtype),
-                        snapshot)
+template = snapshot_template(jax.vmap(trainer.advance, in_axes=in_axes), state, hparams,
+                             config.eval_batch)
 meta = progress.read_meta(folder)
 print("evals recorded", len(meta["rows"]), "snapshots pending", meta.get("pending_steps"))
 state, _, _ = progress.load(folder, state, {"eval_queue": template})
