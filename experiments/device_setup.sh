@@ -6,9 +6,9 @@
 # (experiments/results/cpu_measurements.md, session 20).
 # A compile cache brought back from an earlier machine (a tar of its cache folder, copied
 # from $OUT to .carry/jax_cache.tgz and carried) seeds a fresh machine's cache folder,
-# so a resumed cell need not compile again. Untried: JAX keys each entry by the program, the jax version and the device
-# topology, so entries from another card (perhaps from another machine of the same card)
-# are misses, not errors.
+# so a resumed cell need not compile again. Untried: JAX keys each entry by the program, the
+# jax version and the device topology, so entries from another card (perhaps from another
+# machine of the same card) are misses, not errors.
 export JAX_COMPILATION_CACHE_DIR="${JAX_COMPILATION_CACHE_DIR:-/tmp/jax_cache}"
 _agpo_cache_tgz="${AGPO_JAX_CACHE_TGZ:-.carry/jax_cache.tgz}"
 if [ -f "$_agpo_cache_tgz" ] && [ ! -d "$JAX_COMPILATION_CACHE_DIR" ]; then
