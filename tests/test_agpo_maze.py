@@ -4,30 +4,54 @@ The shipped mixed demos have the Table 2 composition: 1/4 of the trajectories
 come from Source 1, which takes the route round the bar; the other sources are
 drawn into a dead end. Over 3 vmapped seeds, at the maze preset's budget (the
 main job's settings), AGPO's mean final return must beat POfD's and PPO's.
+
+The three runs are long programs, so they run in a subprocess (this file as a script)
+compiled at XLA's default optimisation level, as a user's run is, not at the suite's
+fast-compile level (tests/conftest.py).
 """
 
-import jax
-import numpy as np
+import json
+import os
+import subprocess
+import sys
+
 import pytest
 
-from agpo_jax.config import TrainConfig
-from agpo_jax.methods import build
-from agpo_jax.presets import preset
-
 SEEDS = 3
+METHODS = ("agpo", "pofd", "ppo")
 
 
-def final_returns(method: str) -> np.ndarray:
+def final_returns(method: str):
+    import jax
+    import numpy as np
+
+    from agpo_jax.config import TrainConfig
+    from agpo_jax.methods import build
+    from agpo_jax.presets import preset
+
     config = TrainConfig(**{**preset("maze"), "env": "maze", "method": method})
     trainer = build(config)
     keys = jax.random.split(jax.random.PRNGKey(config.seed), SEEDS)
     _, metrics = jax.jit(jax.vmap(trainer.train, in_axes=(0, None)))(keys, config.hparams())
-    return np.asarray(metrics["eval/task_return"][:, -1])
+    return np.asarray(metrics["eval/task_return"][:, -1]).tolist()
 
 
 @pytest.mark.slow
 def test_agpo_beats_pofd_and_ppo_with_imperfect_demos():
-    agpo, pofd, ppo = (final_returns(m) for m in ("agpo", "pofd", "ppo"))
+    from conftest import default_xla_env
+
+    import numpy as np
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    proc = subprocess.run([sys.executable, os.path.abspath(__file__)], capture_output=True,
+                          text=True, timeout=1800, cwd=root, env=default_xla_env())
+    lines = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")]
+    assert proc.returncode == 0 and lines, proc.stderr[-3000:]
+    agpo, pofd, ppo = (np.asarray(json.loads(lines[-1][7:])[m]) for m in METHODS)
     print(f"final returns over {SEEDS} seeds: agpo {agpo}, pofd {pofd}, ppo {ppo}")
     assert agpo.mean() > pofd.mean(), (agpo, pofd)
     assert agpo.mean() > ppo.mean(), (agpo, ppo)
+
+
+if __name__ == "__main__":
+    print("RESULT " + json.dumps({m: final_returns(m) for m in METHODS}))

@@ -9,6 +9,7 @@ import subprocess
 import sys
 
 import pytest
+from conftest import xla_env
 
 SCRIPT = r"""
 import json, sys
@@ -63,7 +64,7 @@ print("RESULT " + json.dumps(result))
 
 
 def run_case(case, *extra):
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+    env = xla_env(XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
     proc = subprocess.run([sys.executable, "-c", SCRIPT, case, *extra], capture_output=True,
                           text=True, env=env, timeout=900)
     lines = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")]
@@ -107,7 +108,7 @@ def test_layout_errors_name_the_fix():
 @pytest.mark.slow
 def test_bench_multigpu_runs_on_forced_host_devices():
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
+    env = xla_env(XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
     proc = subprocess.run([sys.executable, os.path.join(root, "experiments", "bench_multigpu.py"),
                            "--tiny", "--devices", "1,2", "--layouts", "seeds", "--method", "ppo"],
                           capture_output=True, text=True, timeout=600, env=env, cwd=root)
