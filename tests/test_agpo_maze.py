@@ -38,6 +38,8 @@ def final_returns(method: str):
 
 @pytest.mark.slow
 def test_agpo_beats_pofd_and_ppo_with_imperfect_demos():
+    # Imported here, not at the top: the script run below must not load conftest, which
+    # would set the suite's fast-compile flag in it.
     from conftest import default_xla_env
 
     import numpy as np
