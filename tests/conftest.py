@@ -43,6 +43,18 @@ def default_xla_env(**extra) -> dict:
     return env
 
 
+def run_for_result(args, env, timeout, cwd=None):
+    """Runs `args` as a subprocess and returns the JSON of the last line it prints that
+    starts with "RESULT "; fails the test with its stderr's tail if there is none."""
+    import json
+    import subprocess
+
+    proc = subprocess.run(args, capture_output=True, text=True, env=env, timeout=timeout, cwd=cwd)
+    lines = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")]
+    assert proc.returncode == 0 and lines, proc.stderr[-3000:]
+    return json.loads(lines[-1][7:])
+
+
 import jax
 import numpy as np
 import pytest

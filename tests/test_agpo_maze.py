@@ -12,9 +12,9 @@ fast-compile level (tests/conftest.py).
 
 import json
 import os
-import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 SEEDS = 3
@@ -23,7 +23,6 @@ METHODS = ("agpo", "pofd", "ppo")
 
 def final_returns(method: str):
     import jax
-    import numpy as np
 
     from agpo_jax.config import TrainConfig
     from agpo_jax.methods import build
@@ -40,16 +39,12 @@ def final_returns(method: str):
 def test_agpo_beats_pofd_and_ppo_with_imperfect_demos():
     # Imported here, not at the top: the script run below must not load conftest, which
     # would set the suite's fast-compile flag in it.
-    from conftest import default_xla_env
-
-    import numpy as np
+    from conftest import default_xla_env, run_for_result
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    proc = subprocess.run([sys.executable, os.path.abspath(__file__)], capture_output=True,
-                          text=True, timeout=1800, cwd=root, env=default_xla_env())
-    lines = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")]
-    assert proc.returncode == 0 and lines, proc.stderr[-3000:]
-    agpo, pofd, ppo = (np.asarray(json.loads(lines[-1][7:])[m]) for m in METHODS)
+    returns = run_for_result([sys.executable, os.path.abspath(__file__)], default_xla_env(),
+                             1800, cwd=root)
+    agpo, pofd, ppo = (np.asarray(returns[m]) for m in METHODS)
     print(f"final returns over {SEEDS} seeds: agpo {agpo}, pofd {pofd}, ppo {ppo}")
     assert agpo.mean() > pofd.mean(), (agpo, pofd)
     assert agpo.mean() > ppo.mean(), (agpo, ppo)

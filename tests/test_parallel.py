@@ -9,7 +9,7 @@ import subprocess
 import sys
 
 import pytest
-from conftest import xla_env
+from conftest import run_for_result, xla_env
 
 SCRIPT = r"""
 import json, sys
@@ -65,11 +65,7 @@ print("RESULT " + json.dumps(result))
 
 def run_case(case, *extra):
     env = xla_env(XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
-    proc = subprocess.run([sys.executable, "-c", SCRIPT, case, *extra], capture_output=True,
-                          text=True, env=env, timeout=900)
-    lines = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")]
-    assert proc.returncode == 0 and lines, proc.stderr[-3000:]
-    return json.loads(lines[-1][7:])
+    return run_for_result([sys.executable, "-c", SCRIPT, case, *extra], env, 900)
 
 
 @pytest.fixture(scope="module")
