@@ -1,7 +1,9 @@
 """Shared fixtures. GPU tests are marked `gpu` and skipped only where jax sees no GPU."""
 
+import json
 import os
 import shutil
+import subprocess
 import tempfile
 
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
@@ -46,18 +48,16 @@ def default_xla_env(**extra) -> dict:
 def run_for_result(args, env, timeout, cwd=None):
     """Runs `args` as a subprocess and returns the JSON of the last line it prints that
     starts with "RESULT "; fails the test with its stderr's tail if there is none."""
-    import json
-    import subprocess
-
     proc = subprocess.run(args, capture_output=True, text=True, env=env, timeout=timeout, cwd=cwd)
     lines = [l for l in proc.stdout.splitlines() if l.startswith("RESULT ")]
     assert proc.returncode == 0 and lines, proc.stderr[-3000:]
     return json.loads(lines[-1][7:])
 
 
-import jax
-import numpy as np
-import pytest
+# jax is imported only now, after XLA_FLAGS above is set.
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 
 def _has_gpu() -> bool:
