@@ -6,6 +6,9 @@ import shutil
 import subprocess
 import tempfile
 
+import numpy as np
+import pytest
+
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 # One persistent compilation cache per test session, fresh each time (so nothing stale
 # carries over from another checkout). Many tests, and the CLI and script subprocesses
@@ -56,8 +59,6 @@ def run_for_result(args, env, timeout, cwd=None):
 
 # jax is imported only now, after XLA_FLAGS above is set.
 import jax  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
 
 
 def _has_gpu() -> bool:
