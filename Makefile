@@ -25,8 +25,8 @@ train: $(STAMP)
 # compiles, which use one core each, so 2 workers on CI's 2 cores take the suite from
 # about 16 to about 9 minutes (experiments/results/cpu_measurements.md, session 9).
 # They share one compilation cache (tests/conftest.py). TEST_WORKERS=0 runs it in one process.
-# On a CPU the suite compiles at XLA's optimisation level 0, which halves it (the maze claim
-# runs at the default level); AGPO_TEST_XLA_OPT=default compiles everything at the default.
+# On a CPU the suite compiles at XLA's optimisation level 0, which halves it;
+# AGPO_TEST_XLA_OPT=default compiles everything at the default.
 TEST_WORKERS ?= 2
 
 test: $(STAMP)

@@ -24,8 +24,7 @@ if _OWN_CACHE:
 # At LLVM's optimisation level 0 those compiles take about half as long (measured:
 # two fig5/trainer tests in 37 s instead of 68 s), while long programs run about 4x slower
 # and round differently (results/cpu_measurements.md, session 26). So the suite compiles at
-# level 0, its subprocesses too (they inherit XLA_FLAGS), and the tests whose program runs
-# long (the maze claim) start a subprocess at XLA's default, through `default_xla_env()`.
+# level 0, its subprocesses too (they inherit XLA_FLAGS).
 # AGPO_TEST_XLA_OPT=default keeps XLA's default everywhere; a GPU machine keeps it too, so
 # that GPU timings stay what a user sees.
 FAST_COMPILE_FLAG = "--xla_backend_optimization_level=0"
@@ -39,13 +38,6 @@ def xla_env(**extra) -> dict:
     (extra["XLA_FLAGS"] is added to them, not put in their place)."""
     flags = " ".join(f for f in (os.environ.get("XLA_FLAGS", ""), extra.pop("XLA_FLAGS", "")) if f)
     return dict(os.environ, **extra, XLA_FLAGS=flags)
-
-
-def default_xla_env(**extra) -> dict:
-    """Like `xla_env`, but compiling at XLA's default optimisation level."""
-    env = xla_env(**extra)
-    env["XLA_FLAGS"] = " ".join(f for f in env["XLA_FLAGS"].split() if f != FAST_COMPILE_FLAG)
-    return env
 
 
 def run_for_result(args, env, timeout, cwd=None):

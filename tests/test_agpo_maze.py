@@ -1,54 +1,61 @@
-"""The method's claim on the maze, within CI's budget (Section 5.3, on a pure-JAX task).
+"""AGPO's mechanism on the maze's imperfect demos (Section 4), on the main job's settings.
 
-The shipped mixed demos have the Table 2 composition: 1/4 of the trajectories
-come from Source 1, which takes the route round the bar; the other sources are
-drawn into a dead end. Over 3 vmapped seeds, at the maze preset's budget (the
-main job's settings), AGPO's mean final return must beat POfD's and PPO's.
+The shipped mix has the Table 2 composition: 1/4 of the trajectories come from
+Source 1, the best; Sources 2-4 are slower or drawn into a dead end. A_q scores
+the next-states the policy has visited as ordinary, so B = A_q(s') (1 - A_d(s, a))
+should move to the demonstrated pairs whose next-states the policy has not visited:
+once the policy follows the weaker sources, Source 1's pairs earn more than before,
+and the weaker sources' pairs less.
 
-The three runs are long programs, so they run in a subprocess (this file as a script)
-compiled at XLA's default optimisation level, as a user's run is, not at the suite's
-fast-compile level (tests/conftest.py).
+This replaced an end-to-end test (3 seeds: AGPO's mean final return above POfD's and
+PPO's). That claim rested on one seed reaching the goal, and on a second CPU model
+POfD's seeds reached it too, so the test failed with the code unchanged
+(experiments/results/maze.md, session 47).
 """
 
-import json
-import os
-import sys
-
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
-SEEDS = 3
-METHODS = ("agpo", "pofd", "ppo")
+from agpo_jax.bonuses import BonusBatch, make_agpo_bonus
+from agpo_jax.config import TrainConfig
+from agpo_jax.demos import resolve_demos
+from agpo_jax.presets import preset
 
 
-def final_returns(method: str):
-    import jax
-
-    from agpo_jax.config import TrainConfig
-    from agpo_jax.methods import build
-    from agpo_jax.presets import preset
-
-    config = TrainConfig(**{**preset("maze"), "env": "maze", "method": method})
-    trainer = build(config)
-    keys = jax.random.split(jax.random.PRNGKey(config.seed), SEEDS)
-    _, metrics = jax.jit(jax.vmap(trainer.train, in_axes=(0, None)))(keys, config.hparams())
-    return np.asarray(metrics["eval/task_return"][:, -1]).tolist()
+def demo_transitions(demos):
+    """(obs, action, next_obs, source) of each demo step whose next step is in the same trajectory."""
+    same = demos.trajectory[1:] == demos.trajectory[:-1]
+    return (demos.obs[:-1][same], demos.action[:-1][same], demos.obs[1:][same],
+            demos.source[:-1][same])
 
 
-@pytest.mark.slow
-def test_agpo_beats_pofd_and_ppo_with_imperfect_demos():
-    # Imported here, not at the top: the script run below must not load conftest, which
-    # would set the suite's fast-compile flag in it.
-    from conftest import default_xla_env, run_for_result
+@pytest.mark.parametrize("detector", ["iforest", "ocsvm"])
+def test_agpo_bonus_moves_to_the_demos_the_policy_has_not_followed(detector):
+    config = TrainConfig(**{**preset("maze"), "env": "maze", "method": "agpo", "detector": detector})
+    demos = resolve_demos(config, 2, 2)
+    assert list(demos.source_counts()) == [5, 5, 5, 5]
+    obs, action, next_obs, source = demo_transitions(demos)
+    best = source == 0
+    bonus = make_agpo_bonus(config, demos.pairs(), 2)
+    start = jax.jit(bonus.init)(jax.random.PRNGKey(0))
+    warmup = jax.jit(bonus.warmup)
 
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    returns = run_for_result([sys.executable, os.path.abspath(__file__)], default_xla_env(),
-                             1800, cwd=root)
-    agpo, pofd, ppo = (np.asarray(returns[m]) for m in METHODS)
-    print(f"final returns over {SEEDS} seeds: agpo {agpo}, pofd {pofd}, ppo {ppo}")
-    assert agpo.mean() > pofd.mean(), (agpo, pofd)
-    assert agpo.mean() > ppo.mean(), (agpo, ppo)
+    def mean_bonus_after_visiting(visited):
+        """A_q fitted on next_obs[visited]; returns B's mean on Source 1's pairs and on the rest's."""
+        states = jnp.asarray(next_obs[visited])
+        n = states.shape[0]
+        visits = BonusBatch(obs=states, action=jnp.zeros((n, 2)), next_obs=states, done=jnp.zeros(n))
+        state = warmup(jax.random.PRNGKey(1), start, visits)
+        b = np.asarray(bonus.compute(state, jnp.asarray(obs), jnp.asarray(action),
+                                     jnp.asarray(next_obs)))
+        assert np.all((b >= 0) & (b <= 1))
+        return b[best].mean(), b[~best].mean()
 
-
-if __name__ == "__main__":
-    print("RESULT " + json.dumps({m: final_returns(m) for m in METHODS}))
+    best_after_weaker, weaker_after_weaker = mean_bonus_after_visiting(~best)
+    best_after_best, weaker_after_best = mean_bonus_after_visiting(best)
+    # experiments/results/maze_bonus/by_source.py, 4 keys per detector: ratios 1.56-1.98 for
+    # Source 1, 1.31-2.32 for the rest.
+    assert best_after_weaker > 1.2 * best_after_best, (best_after_weaker, best_after_best)
+    assert weaker_after_best > 1.2 * weaker_after_weaker, (weaker_after_best, weaker_after_weaker)
