@@ -4,12 +4,12 @@ The shipped mix has the Table 2 composition: 1/4 of the trajectories come from
 Source 1, the best; Sources 2-4 are slower or drawn into a dead end. A_q scores
 the next-states the policy has visited as ordinary, so B = A_q(s') (1 - A_d(s, a))
 should move to the demonstrated pairs whose next-states the policy has not visited:
-once the policy follows the weaker sources, Source 1's pairs earn more than before,
-and the weaker sources' pairs less.
+when the policy has followed the weaker sources, Source 1's pairs earn more than when
+it has followed Source 1, and the weaker sources' pairs less.
 
 This replaced an end-to-end test (3 seeds: AGPO's mean final return above POfD's and
 PPO's). That claim rested on one seed reaching the goal, and on a second CPU model
-POfD's seeds reached it too, so the test failed with the code unchanged
+one of POfD's seeds reached it too, so the test failed with the code unchanged
 (experiments/results/maze.md, session 47).
 """
 
