@@ -24,19 +24,12 @@ from agpo_jax.demos import resolve_demos
 from agpo_jax.presets import preset
 
 
-def demo_transitions(demos):
-    """(obs, action, next_obs, source) of each demo step whose next step is in the same trajectory."""
-    same = demos.trajectory[1:] == demos.trajectory[:-1]
-    return (demos.obs[:-1][same], demos.action[:-1][same], demos.obs[1:][same],
-            demos.source[:-1][same])
-
-
 @pytest.mark.parametrize("detector", ["iforest", "ocsvm"])
 def test_agpo_bonus_moves_to_the_demos_the_policy_has_not_followed(detector):
     config = TrainConfig(**{**preset("maze"), "env": "maze", "method": "agpo", "detector": detector})
     demos = resolve_demos(config, 2, 2)
     assert list(demos.source_counts()) == [5, 5, 5, 5]
-    obs, action, next_obs, source = demo_transitions(demos)
+    obs, action, next_obs, source = demos.transitions()
     best = source == 0
     bonus = make_agpo_bonus(config, demos.pairs(), 2)
     start = jax.jit(bonus.init)(jax.random.PRNGKey(0))

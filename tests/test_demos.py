@@ -58,6 +58,22 @@ def test_demo_mix_gives_the_counts_it_promises(pool):
         demo_lib.mix(pool, [99])
 
 
+def test_transitions_pair_each_step_with_the_next_of_its_own_trajectory(pool):
+    mixed = demo_lib.mix(pool, [1, 0, 2, 0])
+    obs, action, next_obs, source = mixed.transitions()
+    lengths = np.bincount(mixed.trajectory)
+    assert obs.shape[0] == mixed.num_pairs - mixed.num_trajectories == (lengths - 1).sum()
+    start = 0
+    for t, length in enumerate(lengths):  # the trajectories lie in order, one after another
+        assert np.all(mixed.trajectory[start:start + length] == t)
+        rows = slice(start - t, start - t + length - 1)
+        np.testing.assert_array_equal(obs[rows], mixed.obs[start:start + length - 1])
+        np.testing.assert_array_equal(next_obs[rows], mixed.obs[start + 1:start + length])
+        np.testing.assert_array_equal(action[rows], mixed.action[start:start + length - 1])
+        assert np.all(source[rows] == mixed.source[start])
+        start += length
+
+
 def test_scripted_pool_is_reproducible():
     a = maze_demos.make_pool(per_source=2, seed=3)
     b = maze_demos.make_pool(per_source=2, seed=3)

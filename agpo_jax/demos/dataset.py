@@ -74,6 +74,13 @@ class Demos:
         """[N, obs + act] the state-action pairs A_d is fitted on."""
         return np.concatenate([self.obs, self.action], axis=-1).astype(np.float32)
 
+    def transitions(self):
+        """(obs, action, next_obs, source) of every step whose next step is in the same
+        trajectory: the (s, a, s') a bonus scores. A trajectory's last step has no s' here."""
+        same = self.trajectory[1:] == self.trajectory[:-1]
+        return (self.obs[:-1][same], self.action[:-1][same], self.obs[1:][same],
+                self.source[:-1][same])
+
 
 def validate(demos: Demos, obs_size: Optional[int] = None, action_size: Optional[int] = None,
              name: str = "demos") -> Demos:

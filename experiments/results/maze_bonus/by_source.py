@@ -18,8 +18,7 @@ from agpo_jax.presets import preset
 for det in ("iforest", "ocsvm"):
     config = TrainConfig(**{**preset("maze"), "env": "maze", "method": "agpo", "detector": det})
     d = resolve_demos(config, 2, 2)
-    same = d.trajectory[1:] == d.trajectory[:-1]
-    obs, act, nxt, src = d.obs[:-1][same], d.action[:-1][same], d.obs[1:][same], d.source[:-1][same]
+    obs, act, nxt, src = d.transitions()
     print(det, "pairs per source", np.bincount(d.source).tolist(), "returns", d.source_returns().round(2).tolist())
     bonus = make_agpo_bonus(config, d.pairs(), 2)
     for key in range(4):
