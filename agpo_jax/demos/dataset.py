@@ -18,7 +18,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-from typing import Any, Dict, Optional, Sequence
+from typing import Any, Dict, Optional, Sequence, Tuple
 
 import numpy as np
 
@@ -74,7 +74,7 @@ class Demos:
         """[N, obs + act] the state-action pairs A_d is fitted on."""
         return np.concatenate([self.obs, self.action], axis=-1).astype(np.float32)
 
-    def transitions(self):
+    def transitions(self) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(obs, action, next_obs, source) of every step whose next step is in the same
         trajectory: the (s, a, s') a bonus scores. A trajectory's last step has no s' here."""
         same = self.trajectory[1:] == self.trajectory[:-1]
