@@ -336,7 +336,8 @@ def plot_beta(results, plt):
                 ax.set_xscale("log")
             ax.set_xlabel("beta (bonus_scale)")
             ax.set_ylabel("final eval task return")
-            ax.set_title(f"{task} {method}: {rec['seeds']} seeds per beta, "
+            seeds = f"{rec['seeds']} seed" + ("s" if rec["seeds"] != 1 else "")
+            ax.set_title(f"{task} {method}: {seeds} per beta, "
                          f"{rec['env_steps_per_seed'] / 1e6:.3g}M steps", fontsize=9)
             written.append(_save(fig, os.path.splitext(path)[0] + ".png"))
     return written
