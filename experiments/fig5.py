@@ -244,6 +244,11 @@ def plot(results):
     return written + plot_table3(results, plt) + plot_beta(results, plt)
 
 
+def _seeds(counts) -> str:
+    """'1 seed', '5 seeds', '3, 5 seeds': a count (or comma-joined counts) of seeds."""
+    return f"{counts} seed" + ("" if str(counts) == "1" else "s")
+
+
 def _read(path):
     with open(path) as f:
         return json.load(f)
@@ -304,7 +309,7 @@ def plot_table3(results, plt):
         for method, rows in points.items():
             x = [names.index(name) for name, *_ in rows]
             ax.errorbar(x, [r[1] for r in rows], yerr=[r[2] for r in rows], marker="o",
-                        capsize=3, label=f"{method} ({', '.join(sorted({str(r[3]) for r in rows}))} seeds)")
+                        capsize=3, label=f"{method} ({_seeds(', '.join(sorted({str(r[3]) for r in rows})))})")
         labels = []
         for name in names:
             mean = demo_set_return(task, name)
@@ -336,8 +341,7 @@ def plot_beta(results, plt):
                 ax.set_xscale("log")
             ax.set_xlabel("beta (bonus_scale)")
             ax.set_ylabel("final eval task return")
-            seeds = f"{rec['seeds']} seed" + ("s" if rec["seeds"] != 1 else "")
-            ax.set_title(f"{task} {method}: {seeds} per beta, "
+            ax.set_title(f"{task} {method}: {_seeds(rec['seeds'])} per beta, "
                          f"{rec['env_steps_per_seed'] / 1e6:.3g}M steps", fontsize=9)
             written.append(_save(fig, os.path.splitext(path)[0] + ".png"))
     return written
@@ -410,7 +414,7 @@ def main(argv=None):
     if record is None:
         return None
     print(f"{args.task} {args.method}: final {record['final_mean']:.1f} ± {record['final_std']:.1f} "
-          f"({args.seeds} seeds, {record['env_steps_per_seed']:,} steps, "
+          f"({_seeds(args.seeds)}, {record['env_steps_per_seed']:,} steps, "
           f"{record['gpu_minutes']:.2f} device-minutes on {record['device']})")
     return record
 
