@@ -349,7 +349,7 @@ def plot_beta(results, plt):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--task", choices=TASKS + ("maze",))
+    parser.add_argument("--task", choices=TASKS + ("maze", "cartpole_swingup"))
     parser.add_argument("--method", choices=METHODS)
     parser.add_argument("--seeds", type=int, default=5)
     parser.add_argument("--steps", type=int, default=None, help="default: the paper's budget")

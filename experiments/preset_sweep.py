@@ -1,0 +1,194 @@
+"""PPO preset candidates at the paper's budget: run them as Fig. 5 cells, then report.
+
+Each candidate is a set of TrainConfig overrides on top of the task's shipped preset
+(agpo_jax/presets.py). A candidate is one `experiments/fig5.py` cell (PPO, 5 seeds,
+20M env steps; 10M on reacher), recorded as
+`experiments/results/presets/sweep/<candidate>/<task>__ppo.json`. Cells are run as
+separate processes, `--jobs` at a time, so several small cells share one GPU.
+
+    python experiments/preset_sweep.py --task cartpole_swingup --task finger_spin --jobs 8
+    python experiments/preset_sweep.py --list
+    python experiments/preset_sweep.py --report     # presets.md's sweep table, curves
+
+The rule that picks a task's preset is fixed here, before the cells run (`choose`):
+the candidate with the highest 5-seed mean final return; a candidate whose mean is
+within one standard error of the difference of the best is preferred if it takes
+more env steps per update (fewer, cheaper updates), and then the shipped preset.
+A sparse task takes its dense task's choice (cartpole_swingup_sparse from
+cartpole_swingup; halfcheetah_sparse and walker2d_sparse from their dense tasks), so
+the sparse tasks test the choice rather than make it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SWEEP = os.path.join(ROOT, "experiments", "results", "presets", "sweep")
+
+# Candidates change the sample regime first: env steps per update
+# (num_envs x unroll_length x batch_size x num_minibatches / num_envs), then epochs.
+DMC = {
+    # MuJoCo Playground's dm_control brax_ppo_config (the shipped preset): 983,040 steps/update.
+    "playground": {},
+    # The same coefficients with 4x and 16x more updates in the budget.
+    "u4": dict(batch_size=512, num_minibatches=16),
+    "u1": dict(batch_size=256, num_minibatches=8),
+    "u1e4": dict(batch_size=256, num_minibatches=8, update_epochs=4),
+}
+LOCOMOTION = {
+    # Brax's halfcheetah notebook settings (the shipped preset): 327,680 steps/update.
+    "brax": {},
+    # The same with 8x more updates (40,960 steps/update).
+    "u1": dict(batch_size=64, num_minibatches=32),
+    # PureJaxRL's ppo_continuous_action.py (hopper): 2048 envs x 10 steps per update,
+    # 4 epochs of 32 minibatches, lr 3e-4, gamma 0.99, clip 0.2, no entropy bonus,
+    # grad-norm clip 0.5, 256 x 256 networks; with our loss (GAE once per batch).
+    "purejaxrl": dict(unroll_length=10, batch_size=64, num_minibatches=32, update_epochs=4,
+                      learning_rate=3e-4, discounting=0.99, clip_epsilon=0.2, entropy_cost=0.0,
+                      max_grad_norm=0.5, policy_hidden=(256, 256), value_hidden=(256, 256),
+                      policy_init_scale=0.01, advantage_estimator="gae",
+                      gae_per_minibatch=False, entropy_estimator="rollout", adam_eps=1e-5),
+}
+FAMILY = {"cartpole_swingup": DMC, "finger_spin": DMC, "hopper": LOCOMOTION,
+          "walker2d": LOCOMOTION, "swimmer": LOCOMOTION, "reacher": LOCOMOTION,
+          "halfcheetah": LOCOMOTION}
+DENSE_OF = {"cartpole_swingup_sparse": "cartpole_swingup", "halfcheetah_sparse": "halfcheetah",
+            "walker2d_sparse": "walker2d"}
+
+
+def record_path(task: str, candidate: str) -> str:
+    return os.path.join(SWEEP, candidate, f"{task}__ppo.json")
+
+
+def fig5_command(task: str, candidate: str, time_budget, progress_root) -> list:
+    overrides = FAMILY[task][candidate]
+    sets = []
+    for name, value in overrides.items():
+        text = ",".join(map(str, value)) if isinstance(value, tuple) else str(value)
+        sets += ["--set", f"{name}={text}"]
+    cmd = [sys.executable, os.path.join(ROOT, "experiments", "fig5.py"), "--task", task,
+           "--method", "ppo", "--results", os.path.join(SWEEP, candidate)] + sets
+    if time_budget:
+        cmd += ["--time-budget", str(time_budget)]
+    if progress_root:
+        cmd += ["--progress", os.path.join(progress_root, f"{task}__{candidate}")]
+    return cmd
+
+
+def run(tasks, candidates, jobs, time_budget, progress_root, log_dir):
+    """Runs the missing cells, `jobs` processes at a time; each cell logs to log_dir."""
+    queue = [(t, c) for t in tasks for c in FAMILY[t]
+             if (not candidates or c in candidates) and not os.path.exists(record_path(t, c))]
+    os.makedirs(log_dir, exist_ok=True)
+    running = []
+    t_start = time.time()
+    while queue or running:
+        while queue and len(running) < jobs:
+            task, candidate = queue.pop(0)
+            budget = None if time_budget is None else max(30.0, time_budget - (time.time() - t_start))
+            log = open(os.path.join(log_dir, f"{task}__{candidate}.log"), "a")
+            proc = subprocess.Popen(fig5_command(task, candidate, budget, progress_root),
+                                    stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
+            running.append((task, candidate, proc, log))
+            print(f"started {task} {candidate}", flush=True)
+        time.sleep(2.0)
+        for item in list(running):
+            task, candidate, proc, log = item
+            if proc.poll() is not None:
+                log.close()
+                running.remove(item)
+                done = "recorded" if os.path.exists(record_path(task, candidate)) else "not finished"
+                print(f"{task} {candidate}: exit {proc.returncode}, {done} "
+                      f"({time.time() - t_start:.0f} s)", flush=True)
+
+
+def load(task: str):
+    """{candidate: record} of the recorded cells of `task`."""
+    out = {}
+    for candidate in FAMILY.get(task, {}):
+        path = record_path(task, candidate)
+        if os.path.exists(path):
+            with open(path) as f:
+                out[candidate] = json.load(f)
+    return out
+
+
+def steps_per_update(config: dict) -> int:
+    unrolls = config["batch_size"] * config["num_minibatches"] // config["num_envs"]
+    return config["num_envs"] * config["unroll_length"] * unrolls
+
+
+def choose(records: dict) -> str:
+    """The rule in the module docstring: the best mean, then bigger updates within one s.e."""
+    import math
+
+    if not records:
+        raise ValueError("no recorded candidates")
+
+    def se(rec):
+        return rec["final_std"] / math.sqrt(rec["seeds"])
+
+    best = max(records, key=lambda c: records[c]["final_mean"])
+    close = [c for c, r in records.items()
+             if records[best]["final_mean"] - r["final_mean"] <= math.hypot(se(r), se(records[best]))]
+    order = list(records)  # the candidates' listed order puts the shipped preset first
+    return max(close, key=lambda c: (steps_per_update(records[c]["config"]), -order.index(c)))
+
+
+def report():
+    """The sweep's table rows, one per recorded cell."""
+    lines = ["| task | candidate | steps/update | updates | final return (5 seeds) | GPU-min | card |",
+             "|---|---|---:|---:|---:|---:|---|"]
+    for task in FAMILY:
+        records = load(task)
+        for candidate, rec in records.items():
+            spu = steps_per_update(rec["config"])
+            lines.append(f"| {task} | {candidate} | {spu:,} | {rec['env_steps_per_seed'] // spu} | "
+                         f"{rec['final_mean']:.1f} ± {rec['final_std']:.1f} | "
+                         f"{rec['gpu_minutes']:.2f} | {rec['device']} |")
+        if records:
+            lines.append(f"| {task} | **chosen: {choose(records)}** | | | | | |")
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--task", action="append", default=[], choices=sorted(FAMILY))
+    parser.add_argument("--candidate", action="append", default=[])
+    parser.add_argument("--jobs", type=int, default=1)
+    parser.add_argument("--time-budget", type=float, default=None)
+    parser.add_argument("--progress", default=None, metavar="DIR",
+                        help="folder for unfinished cells (resumed by the same command)")
+    parser.add_argument("--logs", default=os.path.join(SWEEP, "logs"))
+    parser.add_argument("--list", action="store_true")
+    parser.add_argument("--report", action="store_true")
+    args = parser.parse_args(argv)
+    if args.jobs < 1:
+        parser.error(f"--jobs {args.jobs}: give 1 or more")
+    for task in args.task:
+        unknown = sorted(set(args.candidate) - set(FAMILY[task]))
+        if unknown:
+            parser.error(f"--candidate {', '.join(unknown)}: not a candidate of {task} "
+                         f"({', '.join(FAMILY[task])})")
+    if args.list:
+        for task, candidates in FAMILY.items():
+            done = [c for c in candidates if os.path.exists(record_path(task, c))]
+            print(f"{task:20s} done: {', '.join(done) or '-'}; left: "
+                  f"{', '.join(c for c in candidates if c not in done) or '-'}")
+        return
+    if args.report:
+        print(report())
+        return
+    if not args.task:
+        parser.error("give --task (or --list / --report)")
+    run(args.task, args.candidate, args.jobs, args.time_budget, args.progress, args.logs)
+
+
+if __name__ == "__main__":
+    main()
