@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 from typing import Any, Dict, Tuple
 
 import jax.numpy as jnp
@@ -133,6 +134,11 @@ class TrainConfig:
         def fail(field, problem, fix):
             raise ValueError(f"config field '{field}': {problem}. {fix}")
 
+        for field in dataclasses.fields(self):  # NaN passes every comparison below
+            value = getattr(self, field.name)
+            if isinstance(value, float) and not math.isfinite(value):
+                fail(field.name, f"must be a finite number, got {value!r}",
+                     f"Give a finite value (default {field.default!r}).")
         if self.env not in envs.names():
             fail("env", f"unknown env {self.env!r}", f"Choose one of: {', '.join(envs.names())}.")
         if self.method not in METHODS:
@@ -190,6 +196,10 @@ class TrainConfig:
             if getattr(self, name) and self.env not in envs.BRAX_TASKS:
                 fail(name, f"applies to the Brax MJX tasks only, not {self.env!r}",
                      f"Use it with one of: {', '.join(envs.BRAX_TASKS)}.")
+        if (self.demos or self.demo_mix) and not self.uses_demos:
+            fail("demos" if self.demos else "demo_mix",
+                 f"method {self.method!r} learns from no demonstrations",
+                 "Drop the demo flags, or use ppo_bc, pofd or agpo.")
         if self.demo_mix:
             from agpo_jax.demos import DemoError, parse_mix
             try:

@@ -50,17 +50,27 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         return action.help if action.default is None else super()._get_help_string(action)
 
 
+class _Parser(argparse.ArgumentParser):
+    """An error is one line (the usage of 60 flags would bury it), and exit code 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from agpo_jax.config import TrainConfig
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="python -m agpo_jax.train", description=__doc__.split("\n\n")[0],
         formatter_class=_HelpFormatter)
     run = parser.add_argument_group("run")
-    run.add_argument("--seeds", type=int, default=1, help="seeds, vmapped in one program")
+    run.add_argument("--seeds", type=int, default=None,
+                     help="seeds, vmapped in one program (default 1, or the resumed run's)")
     run.add_argument("--out", default=None,
                      help="output directory (default: runs/<env>_<method>_<time>)")
     run.add_argument("--resume", action="store_true", help="continue the run saved in --out")
+    run.add_argument("--overwrite", action="store_true",
+                     help="replace the run already in --out (its metrics and checkpoints)")
     run.add_argument("--devices", type=int, default=1,
                      help="local devices to spread the run over (jax.sharding)")
     run.add_argument("--shard", default="env", choices=("env", "seeds"),
@@ -189,6 +199,114 @@ def _summary(config, final_row: Dict[str, Any], seeds: int, demos) -> str:
     return "\n".join(lines)
 
 
+class RunStopped(Exception):
+    """The run stopped before its end for a reason the user must see (one line), and exit code."""
+
+    def __init__(self, message: str, code: int = 1):
+        super().__init__(message)
+        self.code = code
+
+
+def resume_command(out: str) -> str:
+    return f"python -m agpo_jax.train --out {out} --resume"
+
+
+def _load_saved_config(out: str, given: Dict[str, Any], seeds: Optional[int], fail):
+    """The config and seed count of the run in `out`, for --resume; `fail` on a bad file."""
+    from agpo_jax.config import TrainConfig
+
+    path = os.path.join(out, "config.json")
+    if not os.path.exists(path):
+        fail(f"--resume: {path} does not exist; nothing to resume")
+    try:
+        with open(path) as f:
+            saved = json.load(f)
+        if not isinstance(saved, dict):
+            raise ValueError("it is not a JSON object")
+        saved_seeds = saved.pop("_seeds", 1)
+        config = TrainConfig.from_dict(saved)
+    except (ValueError, TypeError) as error:  # JSONDecodeError is a ValueError
+        fail(f"--resume: {path} is not a config this version can read ({error}); "
+             f"start a new run in another --out")
+    clash = {k: v for k, v in given.items() if getattr(config, k) != v}
+    if seeds is not None and seeds != saved_seeds:
+        clash["seeds"] = seeds
+    if clash:
+        fail(f"--resume: flags differ from the saved run's config ({clash}); "
+             f"resume with no config flags, or use a new --out")
+    return config, saved_seeds
+
+
+def _prepare_out(out: str, args, fail) -> None:
+    """Refuses to write over another run, and an --out that cannot be written."""
+    held = [n for n in ("config.json", "metrics.csv") if os.path.exists(os.path.join(out, n))]
+    if held and not (args.resume or args.overwrite):
+        fail(f"{out} already holds a run ({', '.join(held)}); pass --resume to continue it, "
+             f"--overwrite to replace it, or choose another --out")
+    try:
+        os.makedirs(out, exist_ok=True)
+        probe = os.path.join(out, ".write-test")
+        with open(probe, "w"):
+            pass
+        os.remove(probe)
+    except OSError as error:
+        fail(f"--out {out}: cannot write there ({error.strerror or error})")
+    if args.overwrite and not args.resume:
+        import shutil
+        for name in ("checkpoints", "tensorboard"):
+            shutil.rmtree(os.path.join(out, name), ignore_errors=True)
+        for name in ("metrics.csv", "learning_curve.png"):
+            if os.path.exists(os.path.join(out, name)):
+                os.remove(os.path.join(out, name))
+
+
+def _check_batching(args, config, evals_saved, fail) -> int:
+    group = args.eval_batch or config.eval_batch
+    if args.eval_batch < 0 or config.num_evals % group:
+        fail(f"--eval-batch {args.eval_batch}: give a divisor of num_evals "
+             f"({config.num_evals}), or 0 for config.eval_batch ({config.eval_batch})")
+    if args.stop_after is not None and (args.stop_after < 1 or args.stop_after % group):
+        fail(f"--stop-after {args.stop_after}: give a positive multiple of the eval batch ({group})")
+    if evals_saved and evals_saved % group:
+        fail(f"--resume: the run has {evals_saved} of {config.num_evals} evals done; "
+             f"give an --eval-batch that divides both (not {group})")
+    return group
+
+
+class _Interrupts:
+    """Ctrl-C stops the run at once, except while a checkpoint is written: then right after."""
+
+    def __init__(self):
+        self.saving, self.pending, self.previous = False, False, None
+
+    def __enter__(self):
+        import signal
+        import threading
+        if threading.current_thread() is threading.main_thread():
+            self.previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+        if self.previous is not None:
+            signal.signal(signal.SIGINT, self.previous)
+
+    def _handle(self, signum, frame):
+        if self.saving:
+            self.pending = True
+        else:
+            raise KeyboardInterrupt
+
+    def save(self, fn, *args):
+        self.saving = True
+        try:
+            fn(*args)
+        finally:
+            self.saving = False
+        if self.pending:
+            raise KeyboardInterrupt
+
+
 def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -196,61 +314,56 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
         config, given = resolve_config(args)
     except ValueError as error:
         parser.error(str(error))
-    if args.seeds < 1:
+    if args.seeds is not None and args.seeds < 1:
         parser.error("--seeds must be at least 1")
     if args.out is None:
         if args.resume:
             parser.error("--resume needs --out, the directory of the run to continue")
         args.out = os.path.join("runs", f"{config.env}_{config.method}_{time.strftime('%Y%m%d-%H%M%S')}")
-    out = args.out
-    saved_config = os.path.join(out, "config.json")
+    out, ckpt_dir = args.out, os.path.join(args.out, "checkpoints")
     from agpo_jax import checkpoint
-    from agpo_jax.config import TrainConfig
 
     if args.resume:
-        if not os.path.exists(saved_config):
-            parser.error(f"--resume: {saved_config} does not exist; nothing to resume")
-        with open(saved_config) as f:
-            saved = json.load(f)
-        seeds = saved.pop("_seeds", 1)
-        config_saved = TrainConfig.from_dict(saved)
-        clash = {k: v for k, v in given.items() if getattr(config_saved, k) != v}
-        if clash or (args.seeds != 1 and args.seeds != seeds):
-            parser.error(f"--resume: flags differ from the saved run's config ({clash or 'seeds'}); "
-                         f"resume with no config flags, or use a new --out")
-        config, args.seeds = config_saved, seeds
-    elif os.path.exists(saved_config) and checkpoint.latest_step(os.path.join(out, "checkpoints")) is not None:
-        parser.error(f"{out} already holds a run; pass --resume to continue it or choose another --out")
-
-    group = args.eval_batch or config.eval_batch
-    if args.eval_batch < 0 or config.num_evals % group:
-        parser.error(f"--eval-batch {args.eval_batch}: give a divisor of num_evals "
-                     f"({config.num_evals}), or 0 for config.eval_batch ({config.eval_batch})")
-    if args.stop_after is not None and (args.stop_after < 1 or args.stop_after % group):
-        parser.error(f"--stop-after {args.stop_after}: give a positive multiple of the eval "
-                     f"batch ({group})")
-    evals_saved = checkpoint.latest_step(os.path.join(out, "checkpoints")) if args.resume else None
-    if evals_saved and evals_saved % group:
-        parser.error(f"--resume: the run has {evals_saved} of {config.num_evals} evals done; "
-                     f"give an --eval-batch that divides both (not {group})")
+        config, args.seeds = _load_saved_config(out, given, args.seeds, parser.error)
+    args.seeds = args.seeds or 1
+    evals_saved = checkpoint.latest_step(ckpt_dir) if args.resume else None
+    group = _check_batching(args, config, evals_saved, parser.error)
+    _prepare_out(out, args, parser.error)
+    if args.resume and evals_saved is None:
+        print(f"--resume: {ckpt_dir} holds no checkpoint; starting the run from the beginning",
+              file=sys.stderr)
 
     # Everything below may be slow; all checks that can fail on bad input are done by now,
-    # except the demo file, which is read (and checked) before any compile.
-    import jax
-
+    # except the demo file and the checkpoint, which are read (and checked) before any compile.
     from agpo_jax import parallel
     try:
         parallel.check_layout(args.devices, args.shard, config.num_envs, args.seeds)
     except ValueError as error:
         parser.error(str(error))
+    with _Interrupts() as interrupts:
+        try:
+            return _train(args, config, group, interrupts)
+        except KeyboardInterrupt:
+            if not args.quiet:
+                print(file=sys.stderr)  # end the progress bar's line
+            done = checkpoint.latest_step(ckpt_dir)
+            where = (f"after eval {done}/{config.num_evals}" if done else "before its first checkpoint")
+            raise RunStopped(f"interrupted {where}; continue with: {resume_command(out)}", 130) from None
 
-    from agpo_jax import envs
+
+def _train(args, config, group: int, interrupts: _Interrupts) -> Dict[str, Any]:
+    """Builds, restores (before compiling), compiles, then runs the chunks and saves."""
+    import jax
+
+    from agpo_jax import checkpoint, envs, parallel
     from agpo_jax.demos import resolve_demos
     from agpo_jax.methods import build
+    from agpo_jax.trainer import guard
 
+    out, ckpt_dir = args.out, os.path.join(args.out, "checkpoints")
     env = envs.make(config.env, **config.env_overrides())
     demos = resolve_demos(config, env.observation_size, env.action_size) if config.uses_demos else None
-    os.makedirs(out, exist_ok=True)
+    saved_config = os.path.join(out, "config.json")
     with open(saved_config + ".tmp", "w") as f:
         json.dump(dict(config.to_dict(), _seeds=args.seeds), f, indent=2, sort_keys=True)
     os.replace(saved_config + ".tmp", saved_config)
@@ -258,25 +371,28 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     trainer = build(config, env=env, demos=demos)
     hparams = config.hparams()
     keys = jax.random.split(jax.random.PRNGKey(config.seed), args.seeds)
-    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
+    init = jax.vmap(trainer.init, in_axes=(0, None))
+    restored, rows, done_chunks, train_time = None, [], 0, 0.0
+    if args.resume and checkpoint.latest_step(ckpt_dir) is not None:
+        template = jax.eval_shape(init, keys, hparams)
+        report = lambda message: print(message, file=sys.stderr)
+        try:
+            restored, meta = checkpoint.restore(ckpt_dir, template, report=report)
+        except checkpoint.CheckpointError as error:
+            raise RunStopped(str(error)) from None
+        rows, done_chunks, train_time = meta["rows"], meta["chunks"], meta["train_time"]
     # One call runs `group` chunks and their evals (trainer.chunks).
     chunk = jax.jit(jax.vmap(functools.partial(trainer.chunks, batch=group), in_axes=(0, None)),
                     donate_argnums=0)
-
     mesh = parallel.make_mesh(args.devices)
     place = lambda s: parallel.place_state(s, mesh, args.shard)
     hparams = parallel.replicate(hparams, mesh)
     t0 = time.time()
-    state = place(init(keys, hparams))
+    state = place(restored if restored is not None else jax.jit(init)(keys, hparams))
     compiled = chunk.lower(state, hparams).compile()
     jax.block_until_ready(state)
     compile_time = time.time() - t0
-    ckpt_dir = os.path.join(out, "checkpoints")
-    rows, done_chunks, train_time = [], 0, 0.0
-    if args.resume and checkpoint.latest_step(ckpt_dir) is not None:
-        state, meta = checkpoint.restore(ckpt_dir, state)
-        state = place(state)  # saved on any device count, placed on this run's mesh
-        rows, done_chunks, train_time = meta["rows"], meta["chunks"], meta["train_time"]
+    if restored is not None:
         print(f"resumed {out} at eval {done_chunks}/{config.num_evals} ({rows[-1]['step']:,} steps)")
     log = RunLog(out, args.seeds, rows, args.tensorboard)
     print(f"{config.method} on {config.env}: {args.seeds} seed(s), {config.num_evals} evals x "
@@ -293,6 +409,13 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
         state, metrics = compiled(state, hparams)
         metrics = jax.device_get(metrics)
         elapsed = time.time() - t
+        problem = guard.host_message(metrics)
+        if problem:
+            bar.close()
+            kept = checkpoint.latest_step(ckpt_dir)
+            evals = f"eval {index + 1}" + (f"-{index + group}" if group > 1 else "")
+            raise RunStopped(f"{problem} (during {evals}); "
+                             + (f"checkpoint {kept} is kept" if kept else "no checkpoint was saved"))
         train_time += elapsed
         for i in range(group):  # trainer.chunks' leaves are [seeds, group, ...]
             row = log.add({k: v[:, i] for k, v in metrics.items()}, train_time)
@@ -302,37 +425,48 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
         done = index + group
         if args.no_checkpoint or (done // every == index // every and done != last):
             continue  # no multiple of --checkpoint-every was passed, and this is not the last
-        checkpoint.save(ckpt_dir, done, state,
+        interrupts.save(checkpoint.save, ckpt_dir, done, state,
                         {"rows": log.rows, "chunks": done, "train_time": train_time,
                          "config": config.to_dict(), "seeds": args.seeds})
     bar.close()
+    result = {"config": config, "rows": log.rows, "compile_time": compile_time,
+              "train_time": train_time, "state": state}
     if last < config.num_evals:
-        print(f"stopped after eval {last}/{config.num_evals}; continue with --out {out} --resume")
-        return {"config": config, "rows": log.rows, "compile_time": compile_time,
-                "train_time": train_time, "state": state}
+        print(f"stopped after eval {last}/{config.num_evals}; continue with: {resume_command(out)}")
+        return result
     total_steps = args.seeds * config.num_evals * config.steps_per_eval
     print(f"compile {compile_time:.1f}s, train {train_time:.1f}s "
           f"({total_steps / max(train_time, 1e-9):,.0f} env steps/s over all seeds)")
-    if not args.no_plot and log.rows:
-        path = log.plot(f"{config.method} on {config.env}")
-        if path:
-            print(f"learning curve: {path}")
+    written = ["config.json", "metrics.csv"]
+    if not args.no_plot and log.rows and log.plot(f"{config.method} on {config.env}"):
+        written.append("learning_curve.png")
     if log.rows:
         print(_summary(config, log.rows[-1], args.seeds, demos))
-    print(f"outputs in {out}/: config.json, metrics.csv, checkpoints/")
-    return {"config": config, "rows": log.rows, "compile_time": compile_time,
-            "train_time": train_time, "state": state}
+    written += ["checkpoints/"] * (not args.no_checkpoint) + ["tensorboard/"] * args.tensorboard
+    print(f"outputs in {out}/: {', '.join(written)}")
+    return result
 
 
 def main(argv: Optional[List[str]] = None) -> None:
+    """The console entry point: a user's mistake or a stopped run is one line, not a traceback."""
+    from agpo_jax.demos import DemoError
     try:
         run(argv)
-    except Exception as error:  # a DemoError or similar: say what and where, no traceback
-        from agpo_jax.demos import DemoError
-        if isinstance(error, DemoError):
-            print(f"error: {error}", file=sys.stderr)
-            sys.exit(2)
-        raise
+    except RunStopped as stop:
+        print(f"error: {stop}" if stop.code != 130 else str(stop), file=sys.stderr)
+        if stop.code == 130:
+            # An interrupt can land inside XLA's compile; the interpreter's normal teardown
+            # can then crash in jax's threads. Everything worth keeping is on disk already.
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(130)
+        sys.exit(stop.code)
+    except DemoError as error:
+        print(f"error: {error}", file=sys.stderr)
+        sys.exit(2)
+    except KeyboardInterrupt:  # before the run began: nothing was written
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)
 
 
 if __name__ == "__main__":

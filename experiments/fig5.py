@@ -131,6 +131,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
 
     import progress
     from agpo_jax.methods import build
+    from agpo_jax.trainer import guard
     from eval_queue import EvalQueue, check_group
 
     t_start = time.time() if t_start is None else t_start
@@ -165,6 +166,9 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
             return None
         t = time.time()
         state, metrics, snapshot = advance(state, hparams)
+        problem = guard.host_message(jax.device_get(metrics))
+        if problem:  # nothing of this chunk is kept
+            raise SystemExit(f"error: {problem} (chunk {done + 1})")
         step = int(np.asarray(jax.device_get(metrics["env_steps"]))[0])
         last_chunk_s = time.time() - t
         meta["train_s"] += last_chunk_s

@@ -85,6 +85,7 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
     from eval_queue import EvalQueue, check_group
 
     from agpo_jax.methods import build
+    from agpo_jax.trainer import guard
 
     group = eval_group or config.eval_batch
     check_group(group, config.num_evals)  # before any compile
@@ -143,6 +144,9 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
             break
         t = time.time()
         state, metrics, snapshot = advance(state, hparams)
+        problem = guard.host_message(jax.device_get(metrics))
+        if problem:  # nothing of this chunk is kept
+            raise SystemExit(f"error: {problem} (chunk {index + 1})")
         step = int(np.asarray(jax.device_get(metrics["env_steps"]))[0])
         last_chunk_s = time.time() - t
         train_s += last_chunk_s

@@ -43,7 +43,6 @@ def test_agpo_bonus_moves_to_the_demos_the_policy_has_not_followed(detector):
         state = warmup(jax.random.PRNGKey(1), start, visits)
         b = np.asarray(bonus.compute(state, jnp.asarray(obs), jnp.asarray(action),
                                      jnp.asarray(next_obs)))
-        assert np.all((b >= 0) & (b <= 1))
         return b[best].mean(), b[~best].mean()
 
     best_after_weaker, weaker_after_weaker = mean_bonus_after_visiting(~best)

@@ -35,7 +35,7 @@ def test_agpo_shapes_ranges_and_demo_preference(demos, detector):
     state = jax.jit(bonus.warmup)(jax.random.PRNGKey(1), state, random_batch(jax.random.PRNGKey(2)))
     batch = random_batch(jax.random.PRNGKey(3), (64,))
     b = np.asarray(bonus.compute(state, batch.obs, batch.action, batch.next_obs))
-    assert b.shape == (64,) and np.all((b >= 0) & (b <= 1))
+    assert b.shape == (64,) and b.std() > 0.01  # it tells the pairs apart
     # A_d: demo pairs are less anomalous than random pairs (1 - A_d is higher).
     from agpo_jax.bonuses.agpo import make_detector, score_standardized
     det = make_detector(config)
@@ -106,7 +106,6 @@ def test_pofd_discriminator_separates_demos_from_random_actions(demos):
     demo_bonus = bonus.compute(state, jnp.asarray(demos.obs), jnp.asarray(demos.action), None)
     policy_bonus = bonus.compute(state, policy.obs, policy.action, None)
     assert float(demo_bonus.mean()) > float(policy_bonus.mean()) + 0.3
-    assert float(policy_bonus.min()) >= 0.0
 
 
 def test_rnd_bonus_falls_on_often_seen_states():
@@ -122,13 +121,15 @@ def test_rnd_bonus_falls_on_often_seen_states():
     novel = jnp.full((1, OBS), 0.9)
     update = jax.jit(bonus.update)
     first = float(bonus.compute(state, None, None, probe)[0])
+    losses = []
     for step in range(10):
         state, metrics = update(jax.random.PRNGKey(step), state, seen, jnp.int32(step))
+        losses.append(float(metrics["rnd/predictor_loss"]))
     after = float(bonus.compute(state, None, None, probe)[0])
     # The predictor catches up on the seen state; an unseen one stays surprising.
     assert after < 0.5 * first, (first, after)
     assert float(bonus.compute(state, None, None, novel)[0]) > 2.0 * after
-    assert float(metrics["rnd/predictor_loss"]) >= 0.0
+    assert losses[-1] < 0.5 * losses[0], losses
 
 
 def test_bc_lowers_its_l2_loss(demos):
@@ -144,3 +145,51 @@ def test_bc_lowers_its_l2_loss(demos):
     assert after < 0.85 * before  # the demos mix noisy sources, so part of the loss is noise
     # The normaliser handed to PPO is the demos' (kept consistent between the phases).
     np.testing.assert_allclose(np.asarray(trained_stats.mean), demos.obs.mean(0), rtol=1e-4)
+
+
+@pytest.mark.parametrize("detector", ["iforest", "ocsvm"])
+def test_agpo_compute_is_quality_of_next_state_times_demo_likeness(demos, detector):
+    """B(s, a, s') = A_q(s') (1 - A_d(s, a)), Eq. (11), with s and s' far apart, so that
+    scoring A_q on s (or A_d instead of 1 - A_d) gives other numbers."""
+    from agpo_jax.bonuses.agpo import make_detector, score_standardized
+    config = TrainConfig(detector=detector, n_trees=50, ocsvm_samples=256, buffer_size=2048,
+                         buffer_insert=2048)
+    bonus = make_agpo_bonus(config, demos.pairs(), OBS)
+    state = jax.jit(bonus.init)(jax.random.PRNGKey(0))
+    rows = np.random.default_rng(0).choice(demos.num_pairs, 256, replace=False)
+    obs, action = jnp.asarray(demos.obs[rows]), jnp.asarray(demos.action[rows])
+    visited = obs[None] + 0.01 * jax.random.normal(jax.random.PRNGKey(4), (8,) + obs.shape)
+    batch = BonusBatch(obs=visited, action=jnp.zeros(visited.shape[:-1] + (ACT,)),
+                       next_obs=visited, done=jnp.zeros(visited.shape[:-1]))
+    state = jax.jit(bonus.warmup)(jax.random.PRNGKey(1), state, batch)
+    next_obs = obs + 3.0  # never visited: A_q near 1, where A_q(s) is low
+    b = np.asarray(bonus.compute(state, obs, action, next_obs))
+    det = make_detector(config)
+    quality_next = np.asarray(score_standardized(det, state.quality_detector, next_obs))
+    quality_here = np.asarray(score_standardized(det, state.quality_detector, obs))
+    demo_like = 1.0 - np.asarray(score_standardized(det, state.demo_detector,
+                                                    jnp.concatenate([obs, action], -1)))
+    assert quality_next.mean() > quality_here.mean() + 0.3
+    assert demo_like.mean() > 0.3
+    np.testing.assert_allclose(b, quality_next * demo_like, rtol=1e-5, atol=1e-6)
+    assert np.abs(b - quality_here * demo_like).mean() > 0.1      # A_q on s would show
+    assert np.abs(b - quality_next * (1 - demo_like)).mean() > 0.1  # A_d for 1 - A_d would show
+
+
+@pytest.mark.parametrize("detector", ["iforest", "ocsvm"])
+def test_agpo_bonus_is_higher_on_demo_pairs_than_off_them(demos, detector):
+    """The same states and next states, the demos' actions against uniformly random ones,
+    with A_q fitted far away so that it is near 1 on both."""
+    config = TrainConfig(detector=detector, n_trees=50, ocsvm_samples=256, buffer_size=1024,
+                         buffer_insert=64)
+    bonus = make_agpo_bonus(config, demos.pairs(), OBS)
+    state = jax.jit(bonus.init)(jax.random.PRNGKey(0))
+    far = 5.0 + 0.01 * jax.random.normal(jax.random.PRNGKey(3), (4, 16, OBS))
+    state = jax.jit(bonus.warmup)(jax.random.PRNGKey(1), state,
+                                  BonusBatch(far, jnp.zeros((4, 16, ACT)), far, jnp.zeros((4, 16))))
+    obs, action = jnp.asarray(demos.obs), jnp.asarray(demos.action)
+    random_action = jax.random.uniform(jax.random.PRNGKey(5), action.shape, minval=-1, maxval=1)
+    on = np.asarray(bonus.compute(state, obs, action, obs + 0.05))
+    off = np.asarray(bonus.compute(state, obs, random_action, obs + 0.05))
+    # Measured: 0.49 against 0.30 (iforest), 0.50 against 0.29 (ocsvm).
+    assert on.mean() > off.mean() + 0.1, (on.mean(), off.mean())

@@ -26,21 +26,7 @@ def test_cli_smoke_writes_outputs(tmp_path, capsys):
         assert os.path.exists(os.path.join(out, name)), name
     text = capsys.readouterr().out
     assert "compile" in text and "demo Source 1" in text and "agpo (iforest)" in text
-    assert result["compile_time"] > 0
-
-
-def test_killed_run_resumes_to_the_same_result(tmp_path):
-    whole, parts = str(tmp_path / "whole"), str(tmp_path / "parts")
-    # POfD: a bonus with its own trained state, which must resume too.
-    argv = TINY + ["--method", "pofd", "--no-plot"]
-    cli.run(argv + ["--out", whole])
-    cli.run(argv + ["--out", parts, "--stop-after", "1"])
-    assert len(read_rows(parts)) == 1
-    cli.run(["--out", parts, "--resume", "--quiet", "--no-plot"])
-    a, b = read_rows(whole), read_rows(parts)
-    assert [r["step"] for r in a] == [r["step"] for r in b]
-    np.testing.assert_allclose([float(r["return_seed0"]) for r in a],
-                               [float(r["return_seed0"]) for r in b], rtol=1e-6)
+    assert [int(r["step"]) for r in rows] == [row["step"] for row in result["rows"]]
 
 
 PROBE = ["--env", "probe_target", "--method", "ppo", "--num-envs", "16", "--batch-size", "16",

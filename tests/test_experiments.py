@@ -22,7 +22,9 @@ def test_fig5_records_a_cell_then_skips_it(tmp_path, capsys):
             "--results", str(tmp_path)] + TINY
     record = fig5.main(argv)
     assert record["seeds"] == 2 and len(record["task_return"]) == 2
-    assert len(record["task_return"][0]) == 2 and record["gpu_minutes"] > 0
+    assert len(record["task_return"][0]) == 2
+    assert record["gpu_minutes"] == pytest.approx(
+        (record["compile_s"] + record["train_s"] + record["eval_s"]) / 60.0)
     with open(tmp_path / "maze__agpo-iforest.json") as f:
         assert json.load(f)["config"]["detector"] == "iforest"
     assert fig5.main(argv) is None and "already recorded" in capsys.readouterr().out

@@ -51,7 +51,7 @@ def test_scores_rank_like_sklearn_at_500_trees(datasets):
     assert spearmanr(ours, ref)[0] >= 0.9
     # Same scale too: scikit-learn's score_samples is -2^(-E[h]/c(psi)).
     assert abs(ours.mean() - ref.mean()) < 0.02
-    assert np.all((ours > 0) & (ours <= 1))
+    assert np.abs(ours - ref).max() < 0.05
 
 
 def test_stopping_nodes_count_like_reference():

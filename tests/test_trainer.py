@@ -51,8 +51,8 @@ def test_ppo_learns_open_maze():
 
 
 def test_vmapped_seeds_equal_single_runs():
-    config = small_config(env="maze")
-    trainer = make_train(config, envs.make("maze"))
+    config = small_config(env="probe_target", learning_rate=0.01)  # returns that move
+    trainer = make_train(config, envs.make("probe_target"))
     keys = jax.random.split(jax.random.PRNGKey(3), 3)
     _, swept = jax.jit(jax.vmap(trainer.train, in_axes=(0, None)))(keys, config.hparams())
     single = jax.jit(trainer.train)

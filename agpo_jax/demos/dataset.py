@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import zipfile
 from typing import Any, Dict, Optional, Sequence, Tuple
 
 import numpy as np
@@ -106,8 +107,22 @@ def validate(demos: Demos, obs_size: Optional[int] = None, action_size: Optional
         fail(f"actions must lie in [-1, 1] (env actions); max |a| is {np.abs(demos.action).max():.3g}")
     if demos.trajectory.min() < 0 or demos.trajectory.max() >= demos.returns.shape[0]:
         fail(f"trajectory ids must lie in [0, {demos.returns.shape[0]}) to index 'returns'")
-    if demos.source.min() < 0:
-        fail("source ids must be >= 0")
+    rows = np.bincount(demos.trajectory, minlength=demos.returns.shape[0])
+    if (rows == 0).any():
+        empty = np.flatnonzero(rows == 0)
+        fail(f"{len(empty)} of the {len(rows)} trajectories in 'returns' have no rows "
+             f"(first: trajectory {int(empty[0])})")
+    low = np.full(len(rows), np.iinfo(np.int64).max)
+    high = np.full(len(rows), np.iinfo(np.int64).min)
+    np.minimum.at(low, demos.trajectory, demos.source)
+    np.maximum.at(high, demos.trajectory, demos.source)
+    if (low != high).any():
+        fail(f"trajectory {int(np.argmax(low != high))} mixes rows of several sources; "
+             f"each trajectory comes from one source")
+    present = np.unique(demos.source)
+    if present[0] != 0 or len(present) != present[-1] + 1:
+        fail(f"source ids must be 0 .. k-1 with every source present; found "
+             f"{', '.join(map(str, present[:8].tolist()))}{' ...' if len(present) > 8 else ''}")
     if not np.isfinite(demos.returns).all():
         fail("'returns' contains NaN or inf")
     return demos
@@ -128,6 +143,9 @@ def load(path: str, obs_size: Optional[int] = None, action_size: Optional[int] =
     """Reads and validates a dataset; raises DemoError naming `path` and the problem."""
     if not os.path.exists(path):
         raise DemoError(f"{path}: no such demonstration file")
+    if not zipfile.is_zipfile(path):  # np.load would call a text file "pickled data"
+        raise DemoError(f"{path}: not an .npz archive (write it with numpy.savez or "
+                        f"agpo_jax.demos.save)")
     try:
         with np.load(path, allow_pickle=False) as data:
             missing = [k for k in REQUIRED_KEYS if k not in data.files]
@@ -143,6 +161,11 @@ def load(path: str, obs_size: Optional[int] = None, action_size: Optional[int] =
         header = json.loads(str(arrays.pop("header")))
     except json.JSONDecodeError as error:
         raise DemoError(f"{path}: the 'header' is not valid JSON ({error})") from error
+    if not isinstance(header, dict):
+        raise DemoError(f"{path}: the 'header' must be a JSON object, not {type(header).__name__}")
+    for key, array in arrays.items():
+        if array.dtype.kind not in "biuf":
+            raise DemoError(f"{path}: '{key}' holds {array.dtype} values, not numbers")
     demos = Demos(obs=arrays["obs"].astype(np.float32), action=arrays["action"].astype(np.float32),
                   trajectory=arrays["trajectory"].astype(np.int64),
                   source=arrays["source"].astype(np.int64),
@@ -176,8 +199,9 @@ def mix(pool: Demos, counts: Sequence[int], seed: int = 0) -> Demos:
     """Draws counts[s] trajectories of each source s from `pool`, without replacement."""
     counts = list(counts)
     ts = pool.trajectory_sources()
-    if len(counts) > pool.num_sources:
-        raise DemoError(f"demo mix names {len(counts)} sources but the pool has {pool.num_sources}")
+    if len(counts) != pool.num_sources:
+        raise DemoError(f"demo mix names {len(counts)} sources but the pool has "
+                        f"{pool.num_sources}: give a count for every source")
     rng = np.random.default_rng(seed)
     chosen = []
     for s, c in enumerate(counts):

@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import Callable, Dict
 
 from agpo_jax.envs.base import Env, State
-from agpo_jax.envs.wrappers import AutoResetWrapper, EpisodeWrapper, VmapWrapper, wrap
+from agpo_jax.envs.wrappers import AutoResetWrapper, EpisodeWrapper, FiniteGuard, VmapWrapper, wrap
 
 _REGISTRY: Dict[str, Callable[..., Env]] = {}
 
@@ -83,5 +83,5 @@ BRAX_TASKS = ("halfcheetah", "hopper", "reacher", "swimmer", "walker2d", "halfch
 # Tasks that need MJX (slow to compile on CPU); the rest are pure JAX.
 MJX_TASKS = BRAX_TASKS + ("cartpole_swingup", "cartpole_swingup_sparse", "finger_spin")
 
-__all__ = ["BRAX_TASKS", "AutoResetWrapper", "Env", "EpisodeWrapper", "MJX_TASKS", "State", "VmapWrapper",
+__all__ = ["BRAX_TASKS", "AutoResetWrapper", "Env", "EpisodeWrapper", "FiniteGuard", "MJX_TASKS", "State", "VmapWrapper",
            "make", "names", "register", "wrap"]

@@ -1,7 +1,7 @@
 """Wrappers: episode limits, auto-reset that keeps the true next observation, and vmap.
 
 `wrap(env)` applies the usual stack, in Brax's order: episode counting, then
-vmap, then auto-reset. Unlike Brax's AutoResetWrapper, `info["final_obs"]`
+vmap, then auto-reset, with a guard against non-finite steps innermost. Unlike Brax's AutoResetWrapper, `info["final_obs"]`
 holds the observation the step really reached before any reset: GAE bootstraps
 on it at time-outs and AGPO scores A_q(s') on it.
 """
@@ -53,6 +53,32 @@ class EpisodeWrapper(Wrapper):
         return state.replace(done=done, info=dict(state.info, steps=steps, truncation=truncation))
 
 
+class FiniteGuard(Wrapper):
+    """Ends an episode whose step produced a non-finite observation or reward.
+
+    Diverged physics (an MJX solver blowing up) would otherwise put NaN into the
+    observation normaliser, the detectors' fits and the checkpoints. The step is
+    kept finite instead: its observation is the previous one, its rewards are 0, it
+    counts as a termination (no bootstrap from it), and `info["nonfinite"]` is 1, so
+    the auto-reset restarts that env and the trainer counts it."""
+
+    def reset(self, key):
+        state = self.env.reset(key)
+        return state.replace(info=dict(state.info, nonfinite=jnp.zeros(())))
+
+    def step(self, state, action):
+        next_state = self.env.step(state, action)
+        finite = jnp.all(jnp.isfinite(next_state.obs)) & jnp.isfinite(next_state.reward)
+        for value in next_state.metrics.values():
+            finite = finite & jnp.all(jnp.isfinite(value))
+        keep = lambda new, old: jnp.where(finite, new, old)
+        return next_state.replace(
+            obs=keep(next_state.obs, state.obs), reward=keep(next_state.reward, 0.0),
+            done=keep(next_state.done, 1.0),
+            metrics={k: keep(v, jnp.zeros_like(v)) for k, v in next_state.metrics.items()},
+            info=dict(next_state.info, nonfinite=1.0 - finite.astype(jnp.float32)))
+
+
 class VmapWrapper(Wrapper):
     """reset takes keys [B]; step takes states and actions with a leading [B]."""
 
@@ -63,7 +89,7 @@ class VmapWrapper(Wrapper):
         return jax.vmap(self.env.step)(state, action)
 
 
-_KEEP_ON_RESET = ("truncation", "final_obs", "first")
+_KEEP_ON_RESET = ("truncation", "final_obs", "first", "nonfinite")
 
 
 class AutoResetWrapper(Wrapper):
@@ -100,6 +126,6 @@ class AutoResetWrapper(Wrapper):
 
 
 def wrap(env: Env, episode_length: int | None = None) -> Env:
-    """The training stack: EpisodeWrapper -> VmapWrapper -> AutoResetWrapper."""
-    env = EpisodeWrapper(env, episode_length or env.episode_length)
+    """The training stack: FiniteGuard -> EpisodeWrapper -> VmapWrapper -> AutoResetWrapper."""
+    env = EpisodeWrapper(FiniteGuard(env), episode_length or env.episode_length)
     return AutoResetWrapper(VmapWrapper(env))

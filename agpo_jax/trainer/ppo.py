@@ -30,8 +30,8 @@ from flax import struct
 
 from agpo_jax.bonuses.base import Bonus, BonusBatch, zero_bonus
 from agpo_jax.config import HParams, TrainConfig
-from agpo_jax.envs import Env, EpisodeWrapper, VmapWrapper, wrap
-from agpo_jax.trainer import networks, normalizer
+from agpo_jax.envs import Env, EpisodeWrapper, FiniteGuard, VmapWrapper, wrap
+from agpo_jax.trainer import guard, losses, networks, normalizer
 from agpo_jax.trainer.gae import ESTIMATORS
 
 
@@ -48,6 +48,7 @@ class Transition(NamedTuple):
     done: jax.Array        # [B] terminated or truncated
     next_obs: jax.Array    # [B, obs] true next observation (before auto-reset)
     task_reward: jax.Array  # [B] the reward the task is scored on
+    nonfinite: jax.Array   # [B] 1 where the step went non-finite (envs.FiniteGuard)
 
 
 @struct.dataclass
@@ -124,7 +125,7 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
     bonus = bonus or zero_bonus()
     episode_length = config.episode_length or env.episode_length
     train_env = wrap(env, episode_length)
-    eval_env = VmapWrapper(EpisodeWrapper(env, episode_length))
+    eval_env = VmapWrapper(EpisodeWrapper(FiniteGuard(env), episode_length))
     obs_size, action_size = env.observation_size, env.action_size
     policy_net = networks.make_policy_network(obs_size, action_size, config.policy_hidden,
                                              config.policy_init_scale)
@@ -155,7 +156,8 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
             obs=env_state.obs, raw_action=raw_action, action=action,
             log_prob=networks.log_prob(logits, raw_action), reward=next_state.reward,
             bonus=step_bonus, terminated=next_state.done * (1.0 - truncation),
-            done=next_state.done, next_obs=next_obs, task_reward=task_reward)
+            done=next_state.done, next_obs=next_obs, task_reward=task_reward,
+            nonfinite=next_state.info["nonfinite"])
         finished = episode_return + task_reward
         episode_return = jnp.where(next_state.done > 0, 0.0, finished)
         return (next_state, episode_return), (transition, finished)
@@ -182,26 +184,15 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
             data = data._replace(bonus=_batch_bonus(bonus_state, data))
         done = data.done > 0
         metrics = {"train/episode_return_sum": jnp.sum(jnp.where(done, finished, 0.0)),
-                   "train/episodes": done.sum().astype(jnp.float32)}
+                   "train/episodes": done.sum().astype(jnp.float32),
+                   "guard/nonfinite_share": data.nonfinite.mean()}
         return env_state, episode_return, data, metrics
 
+    loss_nets = losses.LossNetworks(policy_net.apply, value_net.apply, config.entropy_estimator)
+
     def _loss(params, obs_stats, batch, advantages, targets, hparams, key):
-        obs = _normalize(obs_stats, batch.obs)
-        logits = policy_net.apply(params["policy"], obs)
-        # The entropy's sample: the rollout's raw action, or a fresh reparameterised one.
-        entropy_raw = (networks.sample_raw(key, logits) if config.entropy_estimator == "resample"
-                       else batch.raw_action)
-        new_log_prob = networks.log_prob(logits, batch.raw_action)
-        ratio = jnp.exp(new_log_prob - batch.log_prob)
-        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
-        clipped = jnp.clip(ratio, 1.0 - hparams.clip_epsilon, 1.0 + hparams.clip_epsilon)
-        policy_loss = -jnp.mean(jnp.minimum(ratio * advantages, clipped * advantages))
-        value_loss = 0.5 * jnp.mean((value_net.apply(params["value"], obs) - targets) ** 2)
-        entropy = jnp.mean(networks.entropy(logits, entropy_raw))
-        loss = policy_loss + hparams.value_cost * value_loss - hparams.entropy_cost * entropy
-        approx_kl = jnp.mean((ratio - 1.0) - jnp.log(ratio))
-        return loss, {"train/policy_loss": policy_loss, "train/value_loss": value_loss,
-                      "train/entropy": entropy, "train/approx_kl": approx_kl}
+        return losses.ppo_loss(params, loss_nets, _normalize(obs_stats, batch.obs),
+                               batch.raw_action, batch.log_prob, advantages, targets, hparams, key)
 
     def _update_minibatch(carry, inputs, obs_stats, hparams):
         params, opt_state = carry
@@ -354,10 +345,25 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
                           env_steps=jnp.asarray(num_envs * unroll, jnp.int32),
                           episode_return=episode_return)
 
+    def _guarded_update(carry, _, hparams):
+        """One update, unless this or an earlier one of the chunk went non-finite: from
+        then on the state stays the last finite one, and the fault is reported."""
+        state, fault = carry
+        new_state, metrics = _update_step(state, hparams)
+        fault = guard.first_fault(fault, guard.check(metrics, new_state.params,
+                                                     new_state.obs_stats), state.update_step)
+        state = jax.tree.map(lambda old, new: jnp.where(fault.code > 0, old, new), state, new_state)
+        return (state, fault), metrics
+
     def advance(state: TrainState, hparams: HParams):
-        """updates_per_eval updates. Returns (state, per-update mean metrics, EvalSnapshot)."""
-        state, metrics = jax.lax.scan(lambda s, _: _update_step(s, hparams), state, None,
-                                      length=config.updates_per_eval)
+        """updates_per_eval updates. Returns (state, per-update mean metrics, EvalSnapshot).
+
+        metrics["guard/fault"] is 0, or the code of the first non-finite quantity
+        (agpo_jax.trainer.guard.FAULTS), and metrics["guard/fault_update"] its update; the
+        state returned is then the one before that update."""
+        (state, fault), metrics = jax.lax.scan(
+            lambda c, x: _guarded_update(c, x, hparams), (state, guard.no_fault()), None,
+            length=config.updates_per_eval)
         episodes = metrics["train/episodes"].sum()
         returns = metrics.pop("train/episode_return_sum").sum()
         metrics = {k: v.mean() for k, v in metrics.items()}
@@ -367,6 +373,7 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
                                                     jnp.nan)
         key, key_eval = jax.random.split(state.key)
         metrics["env_steps"] = state.env_steps
+        metrics["guard/fault"], metrics["guard/fault_update"] = fault.code, fault.update
         snapshot = EvalSnapshot(state.params["policy"], state.obs_stats, key_eval)
         return state.replace(key=key), metrics, snapshot
 
