@@ -55,7 +55,7 @@ def _data(key, terminate):
     return Transition(obs=leaf(obs), raw_action=leaf(raw), action=leaf(jnp.tanh(raw)),
                       log_prob=leaf(log_prob), reward=leaf(reward), bonus=leaf(0 * reward),
                       terminated=leaf(done), done=leaf(done), next_obs=leaf(next_obs),
-                      task_reward=leaf(reward))
+                      task_reward=leaf(reward), nonfinite=leaf(0 * reward))
 
 
 def _to_brax(params):

@@ -55,7 +55,9 @@ def test_demo_mix_gives_the_counts_it_promises(pool):
     assert mixed.num_trajectories == 6
     assert set(np.unique(mixed.trajectory)) == set(range(6))
     with pytest.raises(DemoError, match="asks for 99 trajectories of source 1"):
-        demo_lib.mix(pool, [99])
+        demo_lib.mix(pool, [99, 0, 0, 0])
+    with pytest.raises(DemoError, match="give a count for every source"):
+        demo_lib.mix(pool, [5])
 
 
 def test_transitions_pair_each_step_with_the_next_of_its_own_trajectory(pool):
@@ -113,7 +115,7 @@ def test_bad_demo_files_are_named(tmp_path, pool):
     with pytest.raises(DemoError, match="no such demonstration file"):
         demo_lib.load(str(tmp_path / "absent.npz"))
     (tmp_path / "junk.npz").write_text("not a zip")
-    with pytest.raises(DemoError, match="not a readable .npz"):
+    with pytest.raises(DemoError, match="not an .npz archive"):
         demo_lib.load(str(tmp_path / "junk.npz"))
 
 

@@ -51,13 +51,14 @@ def test_ppo_learns_open_maze():
 
 
 def test_vmapped_seeds_equal_single_runs():
-    config = small_config(env="probe_target", learning_rate=0.01)  # returns that move
+    config = small_config(env="probe_target")
     trainer = make_train(config, envs.make("probe_target"))
     keys = jax.random.split(jax.random.PRNGKey(3), 3)
     _, swept = jax.jit(jax.vmap(trainer.train, in_axes=(0, None)))(keys, config.hparams())
     single = jax.jit(trainer.train)
     for i in range(3):
         _, alone = single(keys[i], config.hparams())
+        assert abs(float(alone["eval/episode_return"][1] - alone["eval/episode_return"][0])) > 1e-3
         for name in ("eval/episode_return", "train/policy_loss", "train/value_loss"):
             np.testing.assert_allclose(np.asarray(swept[name][i]), np.asarray(alone[name]),
                                        rtol=2e-4, atol=1e-5)
