@@ -64,7 +64,7 @@ def _restore_step(directory: str, template: Any, step: int) -> Tuple[Any, dict]:
     leaves, treedef = jax.tree.flatten(template)
     if meta.get("num_leaves") != len(leaves):
         raise ValueError(f"checkpoint has {meta.get('num_leaves')} arrays but this config "
-                         f"builds a state of {len(leaves)}; resume with the same config")
+                         f"builds a state of {len(leaves)} (another config, or another agpo_jax version)")
     arrays = restored["state"]
     values = []
     for i, leaf in enumerate(leaves):

@@ -24,6 +24,8 @@ METHODS = ("ppo", "ppo_bc", "pofd", "rnd", "agpo")
 DETECTORS = ("iforest", "ocsvm")
 ADVANTAGE_ESTIMATORS = ("gae", "brax")
 ENTROPY_ESTIMATORS = ("rollout", "resample")
+DEMO_INPUTS = ("state_action", "state")
+QUALITY_BUFFERS = ("ring", "reservoir")
 
 
 @struct.dataclass
@@ -98,6 +100,13 @@ class TrainConfig:
     ocsvm_nu: float = 0.5
     ocsvm_samples: int = 512
     calibrate_scores: bool = True  # map detector scores through their fit data's CDF
+    # Ablations of AGPO's choices (agpo_jax/bonuses/agpo.py; experiments/results/agpo_ablations.md).
+    demo_inputs: str = "state_action"  # what A_d reads: "state_action" (Eq. 8) or "state"
+    demo_action_weight: float = 1.0  # scale of the standardised action in A_d's input
+    refit_every_steps: int = 0  # refit A_q every this many env steps; 0: every refit_every updates
+    quality_buffer: str = "ring"  # D_q: "ring" (the latest next-states) or "reservoir" (all)
+    keep_warmup_rows: bool = True  # keep the initial policy's rows in D_q after its first fit
+    normalize_advantages: bool = True  # per minibatch (PPO's usual); false: raw advantages
     # Where the bonus is scored: in every step of the rollout's scan (true), or once after
     # it on the whole [U, T, B] batch, one unroll of T*B rows at a time (false). The state
     # the bonus reads is fixed during a rollout, so both give the same numbers; only the
@@ -146,6 +155,14 @@ class TrainConfig:
         if self.detector not in DETECTORS:
             fail("detector", f"unknown detector {self.detector!r}",
                  f"Choose one of: {', '.join(DETECTORS)}.")
+        for name, allowed in (("demo_inputs", DEMO_INPUTS), ("quality_buffer", QUALITY_BUFFERS)):
+            if getattr(self, name) not in allowed:
+                fail(name, f"unknown choice {getattr(self, name)!r}", f"Choose one of: {', '.join(allowed)}.")
+        if not self.demo_action_weight > 0:
+            fail("demo_action_weight", f"must be > 0, got {self.demo_action_weight!r}",
+                 "Use demo_inputs=state to leave the action out.")
+        if self.refit_every_steps < 0:
+            fail("refit_every_steps", "must be >= 0", "Use 0 to count refits in updates.")
         if self.advantage_estimator not in ADVANTAGE_ESTIMATORS:
             fail("advantage_estimator", f"unknown estimator {self.advantage_estimator!r}",
                  f"Choose one of: {', '.join(ADVANTAGE_ESTIMATORS)}.")

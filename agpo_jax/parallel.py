@@ -71,7 +71,8 @@ def place_state(state: Any, mesh: Mesh, layout: str, seed_axis: bool = True) -> 
         env_state=jax.tree.map(put_env, state.env_state),
         bonus_state=jax.tree.map(put_rep, state.bonus_state),
         key=put_rep(state.key), update_step=put_rep(state.update_step),
-        env_steps=put_rep(state.env_steps), episode_return=put_env(state.episode_return))
+        env_steps=put_rep(state.env_steps), episode_return=put_env(state.episode_return),
+        episode_rewarded=put_env(state.episode_rewarded))
 
 
 def replicate(tree: Any, mesh: Mesh) -> Any:

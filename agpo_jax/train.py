@@ -113,6 +113,14 @@ def resolve_config(args: argparse.Namespace):
     return TrainConfig(**{"env": env, **values}), given
 
 
+# Training diagnostics kept in metrics.csv beside the returns (their mean over seeds), where
+# the method reports them: what the rollouts earned, whether they found the reward, the
+# bonus and its two factors, exploration, and the guard.
+DIAGNOSTICS = ("train/env_reward", "train/rewarded_episode_share", "train/episode_return",
+               "train/entropy", "bonus/mean", "bonus/std", "agpo/quality_mean",
+               "agpo/demo_likeness_mean", "detector/refits", "guard/nonfinite_share")
+
+
 class RunLog:
     """metrics.csv (one row per eval), the plot, and optional TensorBoard events."""
 
@@ -127,7 +135,7 @@ class RunLog:
 
     def columns(self) -> List[str]:
         per_seed = [f"{name}_seed{s}" for name in ("return", "task_return") for s in range(self.seeds)]
-        return ["step", "wall_time", "return_mean", "task_return_mean"] + per_seed
+        return ["step", "wall_time", "return_mean", "task_return_mean"] + per_seed + list(DIAGNOSTICS)
 
     def add(self, metrics: Dict[str, Any], wall_time: float) -> Dict[str, Any]:
         import numpy as np
@@ -139,6 +147,8 @@ class RunLog:
                "task_return_mean": float(task.mean())}
         row.update({f"return_seed{s}": float(v) for s, v in enumerate(ret)})
         row.update({f"task_return_seed{s}": float(v) for s, v in enumerate(task)})
+        row.update({name: float(np.nanmean(np.asarray(metrics[name]))) for name in DIAGNOSTICS
+                    if name in metrics and np.isfinite(np.asarray(metrics[name])).any()})
         self.rows.append(row)
         if self.writer is not None:
             for key, value in metrics.items():

@@ -131,6 +131,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
 
     import progress
     from agpo_jax.methods import build
+    from agpo_jax.train import DIAGNOSTICS
     from agpo_jax.trainer import guard
     from eval_queue import EvalQueue, check_group
 
@@ -172,6 +173,8 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
         step = int(np.asarray(jax.device_get(metrics["env_steps"]))[0])
         last_chunk_s = time.time() - t
         meta["train_s"] += last_chunk_s
+        meta.setdefault("diagnostics", []).append(  # per chunk: [programs] each
+            {k: np.asarray(jax.device_get(metrics[k])).tolist() for k in DIAGNOSTICS if k in metrics})
         queue.add(step, snapshot)
         print(f"chunk {done + 1}/{config.num_evals}: step {step:,} ({last_chunk_s:.1f} s)",
               flush=True)
@@ -196,6 +199,9 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
         "steps": [r["step"] for r in rows],
         "task_return": [r["task_return"] for r in rows],  # [evals][programs]
         "episode_return": [r["episode_return"] for r in rows],
+        # Training diagnostics of each chunk, {name: [evals][programs]} (agpo_jax.train.DIAGNOSTICS).
+        "diagnostics": {k: [chunk.get(k) for chunk in meta.get("diagnostics", [])]
+                        for k in DIAGNOSTICS},
         "final_mean": float(final.mean()), "final_std": float(final.std()),
         "compile_s": meta["compile_s"], "train_s": meta["train_s"], "eval_s": meta["eval_s"],
         "eval_group": group, "device_calls": meta["calls"],

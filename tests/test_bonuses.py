@@ -193,3 +193,45 @@ def test_agpo_bonus_is_higher_on_demo_pairs_than_off_them(demos, detector):
     off = np.asarray(bonus.compute(state, obs, random_action, obs + 0.05))
     # Measured: 0.49 against 0.30 (iforest), 0.50 against 0.29 (ocsvm).
     assert on.mean() > off.mean() + 0.1, (on.mean(), off.mean())
+
+
+def test_reservoir_keeps_a_uniform_sample_of_everything_offered():
+    from agpo_jax.bonuses import replay
+    buffer = replay.init(100, 1)
+    insert = jax.jit(replay.insert_reservoir)
+    for i in range(50):  # 50 batches of 20 rows, valued by their batch
+        buffer = insert(jax.random.PRNGKey(i), buffer, jnp.full((20, 1), float(i)))
+    kept = np.asarray(buffer.data[:, 0])
+    assert int(buffer.count) == 100 and int(buffer.head) == 1000
+    # A ring would hold batches 45-49 only; a reservoir spreads over all 50 (mean 24.5).
+    assert kept.min() < 10 and abs(kept.mean() - 24.5) < 5
+
+
+def test_agpo_ablation_switches(demos):
+    from agpo_jax.bonuses.agpo import make_detector, score_standardized
+    base = dict(n_trees=25, buffer_size=1024, buffer_insert=64)
+    batch = random_batch(jax.random.PRNGKey(3), (64,))
+    state_only = make_agpo_bonus(TrainConfig(demo_inputs="state", **base), demos.pairs(), OBS)
+    state = state_only.init(jax.random.PRNGKey(0))
+    # A_d reads s alone: the action cannot change the bonus.
+    b1 = state_only.compute(state, batch.obs, batch.action, batch.next_obs)
+    b2 = state_only.compute(state, batch.obs, -batch.action, batch.next_obs)
+    np.testing.assert_array_equal(np.asarray(b1), np.asarray(b2))
+    assert float(jnp.std(b1)) > 0.01
+    # Refits counted in env steps: 10,240 steps an update (the maze's), every 25,000 steps.
+    config = TrainConfig(refit_every_steps=25_000, num_envs=64, batch_size=64,
+                         num_minibatches=8, unroll_length=20, **base)
+    bonus = make_agpo_bonus(config, demos.pairs(), OBS)
+    state = bonus.init(jax.random.PRNGKey(0))
+    update = jax.jit(bonus.update)
+    refits = []
+    for i in range(8):
+        state, metrics = update(jax.random.PRNGKey(i), state, random_batch(jax.random.PRNGKey(i)),
+                                jnp.int32(i))
+        refits.append(int(metrics["detector/refits"]))
+    assert refits == [0, 0, 1, 1, 2, 2, 2, 3]  # updates 2, 4, 7 end past 25k, 50k, 75k steps
+    # Algorithm 1, line 7: the warm-up rows leave D_q after its first fit.
+    emptied = make_agpo_bonus(TrainConfig(keep_warmup_rows=False, **base), demos.pairs(), OBS)
+    state = emptied.warmup(jax.random.PRNGKey(1), emptied.init(jax.random.PRNGKey(0)),
+                           random_batch(jax.random.PRNGKey(2)))
+    assert int(state.buffer.count) == 0 and int(state.refits) == 1

@@ -256,13 +256,15 @@ def test_fig5_batched_evals_match_evaluating_after_each_chunk(tmp_path):
     from agpo_jax.config import parse_assignments
     from agpo_jax.methods import build
 
-    argv = ["--task", "maze", "--method", "agpo-iforest", "--seeds", "2", "--steps", "480",
-            "--results", str(tmp_path), "--progress", "none", "--eval-group", "2"] + TINY
-    argv += ["--set", "num_evals=3"]
-    record = fig5.main(argv)
+    # A probe whose eval returns move with the policy and the key.
+    overrides = dict(num_envs=16, batch_size=16, num_minibatches=2, unroll_length=4,
+                     update_epochs=2, num_eval_envs=8, learning_rate=3e-3, policy_hidden=(8,),
+                     value_hidden=(8,), num_evals=3)
+    record = fig5.run_cell("probe_target", "ppo", 2, 1536, overrides, str(tmp_path),
+                           eval_group=2)
     assert record["eval_group"] == 2 and len(record["task_return"]) == 3
-    config = fig5.cell_config("maze", "agpo-iforest", 480,
-                              parse_assignments(TINY[1::2] + ["num_evals=3"]))
+    assert len({round(r, 5) for r in np.ravel(record["task_return"])}) == 6
+    config = fig5.cell_config("probe_target", "ppo", 1536, overrides)
     trainer = build(config)
     hparams = config.hparams()
     state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(
@@ -272,9 +274,9 @@ def test_fig5_batched_evals_match_evaluating_after_each_chunk(tmp_path):
         state, metrics = chunk(state, hparams)
         assert record["steps"][i] == int(metrics["env_steps"][0])
         np.testing.assert_allclose(record["task_return"][i], metrics["eval/task_return"],
-                                   rtol=1e-5, atol=1e-5)
+                                   rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(record["episode_return"][i], metrics["eval/episode_return"],
-                                   rtol=1e-5, atol=1e-5)
+                                   rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="eval group 4"):
         fig5.run_cell("maze", "ppo", 1, 480, parse_assignments(TINY[1::2]), str(tmp_path),
                       eval_group=4)

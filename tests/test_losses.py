@@ -60,3 +60,21 @@ def test_value_and_clip_terms(setup):
     # old log-probs 0.05 below the new ones: the ratio is e^0.05, outside a clip of 0.01.
     tight, _, _ = loss_and_grad(setup, entropy_cost=0.0, value_cost=0.0, clip_epsilon=0.01)
     assert abs(tight - no_value) > 1e-3
+
+
+def test_raw_advantages_scale_the_policy_gradient(setup):
+    """Without per-minibatch normalisation, doubling the advantages doubles the surrogate's
+    gradient; with it, the gradient does not change."""
+    nets, params, (obs, raw, old, adv, targets) = setup
+    hparams = TrainConfig(entropy_cost=0.0, value_cost=0.0).hparams()
+
+    def policy_grad(normalize, scale):
+        fn = lambda p: ppo_loss(p, nets._replace(normalize_advantages=normalize), obs, raw, old,
+                                scale * adv, targets, hparams, jax.random.PRNGKey(1))[0]
+        return jax.grad(fn)(params)["policy"]
+
+    ratio = lambda a, b: jax.tree.map(lambda x, y: float(jnp.linalg.norm(x) / jnp.linalg.norm(y)), a, b)
+    for r in jax.tree.leaves(ratio(policy_grad(False, 2.0), policy_grad(False, 1.0))):
+        assert r == pytest.approx(2.0, rel=1e-3)
+    for r in jax.tree.leaves(ratio(policy_grad(True, 2.0), policy_grad(True, 1.0))):
+        assert r == pytest.approx(1.0, rel=1e-3)

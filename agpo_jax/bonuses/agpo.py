@@ -37,6 +37,8 @@ from agpo_jax.detectors._sampling import draw_subsample
 
 
 CALIBRATION_ROWS = 1024
+# Rows of each rollout on which the two factors of B are averaged for the metrics.
+DIAGNOSTIC_ROWS = 1024
 
 
 @struct.dataclass
@@ -71,10 +73,16 @@ def _masked_stats(x, mask):
     return mean, jnp.where(std > 1e-6, std, 1.0)
 
 
-def fit_standardized(detector, key, x, mask=None, calibrate: bool = True) -> Standardized:
-    """Fits `detector` on standardised rows; with `calibrate`, also the CDF of fit-row scores."""
+def fit_standardized(detector, key, x, mask=None, calibrate: bool = True,
+                     column_weight=None) -> Standardized:
+    """Fits `detector` on standardised rows; with `calibrate`, also the CDF of fit-row scores.
+
+    `column_weight` [dim] scales the standardised columns (kept in `std`, so scoring
+    applies it too)."""
     mask = jnp.ones(x.shape[0], bool) if mask is None else mask
     mean, std = _masked_stats(x, mask)
+    if column_weight is not None:
+        std = std / column_weight
     key_fit, key_rows = jax.random.split(key)
     z = (x - mean) / std
     params = detector.fit(key_fit, z, mask=mask)
@@ -104,46 +112,79 @@ def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
     """
     detector = make_detector(config)
     demo_pairs = jnp.asarray(demo_pairs, jnp.float32)
-
+    action_size = demo_pairs.shape[1] - obs_size
     calibrate = config.calibrate_scores
+    state_only = config.demo_inputs == "state"
+    if state_only:
+        demo_pairs = demo_pairs[:, :obs_size]
+    weight = (None if state_only or config.demo_action_weight == 1.0 else
+              jnp.r_[jnp.ones(obs_size), jnp.full(action_size, config.demo_action_weight)])
+
+    def demo_input(obs, action):
+        return obs if state_only else jnp.concatenate([obs, action], axis=-1)
 
     def fit_quality(key, buffer):
         return fit_standardized(detector, key, buffer.data, buffer.mask, calibrate)
+
+    def refit_due(update_index):
+        """Every refit_every updates, or with refit_every_steps, when an update crosses a
+        multiple of that many env steps."""
+        if not config.refit_every_steps:
+            return (update_index + 1) % config.refit_every == 0
+        steps, every = config.steps_per_update, config.refit_every_steps
+        return (update_index + 1) * steps // every > update_index * steps // every
 
     def init(key):
         key_demo, key_quality = jax.random.split(key)
         buffer = replay.init(config.buffer_size, obs_size)
         return AGPOState(demo_detector=fit_standardized(detector, key_demo, demo_pairs,
-                                                                calibrate=calibrate),
+                                                        calibrate=calibrate, column_weight=weight),
                          quality_detector=fit_quality(key_quality, replay.insert(buffer, buffer.data[:1])),
                          buffer=buffer, refits=jnp.zeros((), jnp.int32))
 
     def _insert(key, state, batch):
         next_obs = flatten(batch).next_obs
-        return replay.insert_sample(key, state.buffer, next_obs, config.buffer_insert)
+        if config.quality_buffer == "ring":
+            return replay.insert_sample(key, state.buffer, next_obs, config.buffer_insert)
+        key_rows, key_slots = jax.random.split(key)
+        empty = replay.init(config.buffer_insert, next_obs.shape[-1])
+        offered = replay.insert_sample(key_rows, empty, next_obs, config.buffer_insert)
+        rows = offered.data[:min(next_obs.shape[0], config.buffer_insert)]
+        return replay.insert_reservoir(key_slots, state.buffer, rows)
 
     def warmup(key, state, batch):
         key_insert, key_fit = jax.random.split(key)
         buffer = _insert(key_insert, state, batch)
-        return state.replace(buffer=buffer, quality_detector=fit_quality(key_fit, buffer),
-                             refits=state.refits + 1)
+        quality = fit_quality(key_fit, buffer)
+        if not config.keep_warmup_rows:  # Algorithm 1, line 7: D_q starts empty after the fit
+            buffer = replay.init(config.buffer_size, obs_size)
+        return state.replace(buffer=buffer, quality_detector=quality, refits=state.refits + 1)
 
     def compute(state, obs, action, next_obs):
         quality = score_standardized(detector, state.quality_detector, next_obs)  # A_q(s')
-        anomaly = score_standardized(detector, state.demo_detector,
-                                     jnp.concatenate([obs, action], axis=-1))   # A_d(s, a)
+        anomaly = score_standardized(detector, state.demo_detector, demo_input(obs, action))  # A_d
         return quality * (1.0 - anomaly)  # Eq. (11)
 
+    def factors(key, state, batch):
+        """Mean A_q(s') and 1 - A_d(s, a) on a sample of the rollout, as it was scored."""
+        flat = flatten(batch)
+        rows = jax.random.randint(key, (DIAGNOSTIC_ROWS,), 0, flat.obs.shape[0])
+        quality = score_standardized(detector, state.quality_detector, flat.next_obs[rows])
+        demo_like = 1.0 - score_standardized(detector, state.demo_detector,
+                                             demo_input(flat.obs[rows], flat.action[rows]))
+        return {"agpo/quality_mean": quality.mean(), "agpo/demo_likeness_mean": demo_like.mean()}
+
     def update(key, state, batch, update_index):
+        diagnostics = factors(jax.random.fold_in(key, 1), state, batch)  # before the refit
         key_insert, key_fit = jax.random.split(key)
         buffer = _insert(key_insert, state, batch)
-        refit = (update_index + 1) % config.refit_every == 0
+        refit = refit_due(update_index)
         quality = jax.lax.cond(refit, lambda: fit_quality(key_fit, buffer),
                                lambda: state.quality_detector)
         state = state.replace(buffer=buffer, quality_detector=quality,
                               refits=state.refits + refit.astype(jnp.int32))
         metrics = {"detector/buffer_fill": buffer.count / config.buffer_size,
-                   "detector/refits": state.refits.astype(jnp.float32)}
+                   "detector/refits": state.refits.astype(jnp.float32), **diagnostics}
         return state, metrics
 
     return Bonus(init=init, warmup=warmup, compute=compute, update=update)

@@ -1,4 +1,8 @@
-"""A fixed-size ring buffer of rows with a validity mask, for jitted refits."""
+"""A fixed-size buffer of rows with a validity mask, for jitted refits.
+
+Rows go in as a ring (`insert`: the latest `capacity` rows) or as a reservoir
+(`insert_reservoir`, Vitter's Algorithm R: a uniform sample of every row offered so far).
+"""
 
 from __future__ import annotations
 
@@ -11,7 +15,7 @@ from flax import struct
 class RingBuffer:
     data: jax.Array   # [capacity, dim]
     count: jax.Array  # [] rows written so far (saturates the mask at capacity)
-    head: jax.Array   # [] next write position
+    head: jax.Array   # [] next write position (a ring); rows offered so far (a reservoir)
 
     @property
     def mask(self) -> jax.Array:
@@ -37,3 +41,17 @@ def insert_sample(key: jax.Array, buffer: RingBuffer, rows: jax.Array, k: int) -
     if rows.shape[0] <= k:
         return insert(buffer, rows)
     return insert(buffer, rows[jax.random.randint(key, (k,), 0, rows.shape[0])])
+
+
+def insert_reservoir(key: jax.Array, buffer: RingBuffer, rows: jax.Array) -> RingBuffer:
+    """Offers rows [k, dim]: row n of all offered is kept with probability capacity / (n + 1),
+    in place of a uniformly chosen kept row. Two rows of one call drawing the same slot
+    leave the later one."""
+    capacity = buffer.data.shape[0]
+    offered = buffer.head + jnp.arange(rows.shape[0])
+    slot = jnp.where(offered < capacity, offered,
+                     jax.random.randint(key, offered.shape, 0, offered + 1))
+    slot = jnp.where(slot < capacity, slot, capacity)  # capacity: dropped
+    return RingBuffer(buffer.data.at[slot].set(rows, mode="drop"),
+                      jnp.minimum(buffer.count + rows.shape[0], capacity),
+                      buffer.head + rows.shape[0])

@@ -22,6 +22,9 @@ class LossNetworks(NamedTuple):
     # "rollout": the entropy's one-sample estimate at the stored raw action; "resample": at
     # a fresh reparameterised sample (Brax's loss), so the tanh term gets a gradient too.
     entropy_estimator: str = "rollout"
+    # Normalise the advantages per minibatch (mean 0, std 1), as PPO usually does. With a
+    # sparse reward that is 0 everywhere this makes the update's size independent of beta.
+    normalize_advantages: bool = True
 
 
 def ppo_loss(params: Dict[str, Any], nets: LossNetworks, obs: jax.Array, raw_action: jax.Array,
@@ -41,7 +44,8 @@ def ppo_loss(params: Dict[str, Any], nets: LossNetworks, obs: jax.Array, raw_act
     entropy_raw = (networks.sample_raw(key, logits) if nets.entropy_estimator == "resample"
                    else raw_action)
     ratio = jnp.exp(networks.log_prob(logits, raw_action) - old_log_prob)
-    advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+    if nets.normalize_advantages:
+        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
     clipped = jnp.clip(ratio, 1.0 - hparams.clip_epsilon, 1.0 + hparams.clip_epsilon)
     policy_loss = -jnp.mean(jnp.minimum(ratio * advantages, clipped * advantages))
     value_loss = 0.5 * jnp.mean((nets.value_apply(params["value"], obs) - targets) ** 2)

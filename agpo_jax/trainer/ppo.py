@@ -64,6 +64,7 @@ class TrainState:
     update_step: jax.Array          # []
     env_steps: jax.Array            # [] int32
     episode_return: jax.Array       # [B] running task return of each env
+    episode_rewarded: jax.Array     # [B] 1 once the env's episode got an env reward > 0
 
 
 class EvalSnapshot(NamedTuple):
@@ -142,7 +143,7 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
     def _env_step(params, obs_stats, bonus_state, carry, key):
         """One step of the B training envs, with the bonus on the true next state (zeros
         with bonus_in_rollout=false: `_rollout` scores it after the scan)."""
-        env_state, episode_return = carry
+        env_state, episode_return, episode_rewarded = carry
         logits = policy_net.apply(params["policy"], _normalize(obs_stats, env_state.obs))
         raw_action = networks.sample_raw(key, logits)
         action = jnp.tanh(raw_action)
@@ -159,8 +160,11 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
             done=next_state.done, next_obs=next_obs, task_reward=task_reward,
             nonfinite=next_state.info["nonfinite"])
         finished = episode_return + task_reward
-        episode_return = jnp.where(next_state.done > 0, 0.0, finished)
-        return (next_state, episode_return), (transition, finished)
+        rewarded = jnp.maximum(episode_rewarded, (next_state.reward > 0).astype(jnp.float32))
+        ended = next_state.done > 0
+        episode_return = jnp.where(ended, 0.0, finished)
+        episode_rewarded = jnp.where(ended, 0.0, rewarded)
+        return (next_state, episode_return, episode_rewarded), (transition, (finished, rewarded))
 
     def _batch_bonus(bonus_state, data):
         """The bonus of a finished rollout ([U, T, B] leaves), scored one unroll at a time."""
@@ -171,24 +175,27 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
 
         return jax.lax.map(one_unroll, (data.obs, data.action, data.next_obs))
 
-    def _rollout(params, obs_stats, bonus_state, env_state, episode_return, key):
-        """U unrolls of T steps: Transition leaves [U, T, B]."""
+    def _rollout(params, obs_stats, bonus_state, env_state, episodes, key):
+        """U unrolls of T steps: Transition leaves [U, T, B]. `episodes` is the running
+        (return, rewarded) of each env's episode."""
 
         def one_unroll(carry, unroll_key):
             step = lambda c, k: _env_step(params, obs_stats, bonus_state, c, k)
             return jax.lax.scan(step, carry, jax.random.split(unroll_key, unroll))
 
-        (env_state, episode_return), (data, finished) = jax.lax.scan(
-            one_unroll, (env_state, episode_return), jax.random.split(key, unrolls))
+        (env_state, *episodes), (data, (finished, rewarded)) = jax.lax.scan(
+            one_unroll, (env_state, *episodes), jax.random.split(key, unrolls))
         if not config.bonus_in_rollout:
             data = data._replace(bonus=_batch_bonus(bonus_state, data))
         done = data.done > 0
         metrics = {"train/episode_return_sum": jnp.sum(jnp.where(done, finished, 0.0)),
+                   "train/rewarded_episodes": jnp.sum(jnp.where(done, rewarded, 0.0)),
                    "train/episodes": done.sum().astype(jnp.float32),
                    "guard/nonfinite_share": data.nonfinite.mean()}
-        return env_state, episode_return, data, metrics
+        return env_state, tuple(episodes), data, metrics
 
-    loss_nets = losses.LossNetworks(policy_net.apply, value_net.apply, config.entropy_estimator)
+    loss_nets = losses.LossNetworks(policy_net.apply, value_net.apply, config.entropy_estimator,
+                                    config.normalize_advantages)
 
     def _loss(params, obs_stats, batch, advantages, targets, hparams, key):
         return losses.ppo_loss(params, loss_nets, _normalize(obs_stats, batch.obs),
@@ -281,9 +288,9 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
     def _update_step(state: TrainState, hparams: HParams):
         """Rollout, bonus update, normaliser update, GAE, then epochs x minibatches."""
         key, key_rollout, key_bonus, key_epochs = jax.random.split(state.key, 4)
-        env_state, episode_return, data, rollout_metrics = _rollout(
+        env_state, (episode_return, episode_rewarded), data, rollout_metrics = _rollout(
             state.params, state.obs_stats, state.bonus_state, state.env_state,
-            state.episode_return, key_rollout)
+            (state.episode_return, state.episode_rewarded), key_rollout)
         bonus_batch = BonusBatch(data.obs, data.action, data.next_obs, data.done)
         bonus_state, bonus_metrics = bonus.update(key_bonus, state.bonus_state, bonus_batch,
                                                   state.update_step)
@@ -300,7 +307,7 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
                               env_state=env_state, bonus_state=bonus_state, key=key,
                               update_step=state.update_step + 1,
                               env_steps=state.env_steps + config.steps_per_update,
-                              episode_return=episode_return)
+                              episode_return=episode_return, episode_rewarded=episode_rewarded)
         return state, metrics
 
     def _evaluate(policy_params, obs_stats, key):
@@ -335,15 +342,16 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         # Algorithm 1, lines 5-6: one unroll of the initial policy seeds the bonus.
         key_warmup, key_steps = jax.random.split(key_warmup)
         step = lambda c, k: _env_step(params, obs_stats, bonus_state, c, k)
-        (env_state, episode_return), (data, _) = jax.lax.scan(
-            step, (env_state, jnp.zeros(num_envs)), jax.random.split(key_steps, unroll))
+        (env_state, episode_return, episode_rewarded), (data, _) = jax.lax.scan(
+            step, (env_state, jnp.zeros(num_envs), jnp.zeros(num_envs)),
+            jax.random.split(key_steps, unroll))
         bonus_state = bonus.warmup(key_warmup, bonus_state,
                                    BonusBatch(data.obs, data.action, data.next_obs, data.done))
         return TrainState(params=params, opt_state=optimizer.init(params), obs_stats=obs_stats,
                           env_state=env_state, bonus_state=bonus_state, key=key,
                           update_step=jnp.zeros((), jnp.int32),
                           env_steps=jnp.asarray(num_envs * unroll, jnp.int32),
-                          episode_return=episode_return)
+                          episode_return=episode_return, episode_rewarded=episode_rewarded)
 
     def _guarded_update(carry, _, hparams):
         """One update, unless this or an earlier one of the chunk went non-finite: from
@@ -366,11 +374,16 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
             length=config.updates_per_eval)
         episodes = metrics["train/episodes"].sum()
         returns = metrics.pop("train/episode_return_sum").sum()
+        rewarded = metrics.pop("train/rewarded_episodes").sum()
         metrics = {k: v.mean() for k, v in metrics.items()}
         metrics["train/episodes"] = episodes
         # Mean task return of the episodes that ended during this chunk (NaN if none did).
         metrics["train/episode_return"] = jnp.where(episodes > 0, returns / jnp.maximum(episodes, 1.0),
                                                     jnp.nan)
+        # The share of those episodes in which the env reward was ever above 0: on a sparse
+        # task, whether exploration finds the reward at all.
+        metrics["train/rewarded_episode_share"] = jnp.where(
+            episodes > 0, rewarded / jnp.maximum(episodes, 1.0), jnp.nan)
         key, key_eval = jax.random.split(state.key)
         metrics["env_steps"] = state.env_steps
         metrics["guard/fault"], metrics["guard/fault_update"] = fault.code, fault.update
@@ -410,7 +423,7 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
 
     def rollout_piece(state: TrainState):
         return _rollout(state.params, state.obs_stats, state.bonus_state, state.env_state,
-                        state.episode_return, state.key)[2]
+                        (state.episode_return, state.episode_rewarded), state.key)[2]
 
     def bonus_piece(state: TrainState, data: Transition):
         batch = BonusBatch(data.obs, data.action, data.next_obs, data.done)
