@@ -22,8 +22,7 @@ train: $(STAMP)
 	$(BIN)/python -m agpo_jax.train $(ARGS)
 
 # Tests run in TEST_WORKERS processes (pytest-xdist): most of the suite's time is XLA
-# compiles, which use one core each, so 2 workers on CI's 2 cores take the suite from
-# about 16 to about 9 minutes (experiments/results/cpu_measurements.md, session 9).
+# compiles, which use one core each, so 2 workers on CI's 2 cores nearly halve it.
 # They share one compilation cache (tests/conftest.py). TEST_WORKERS=0 runs it in one process.
 # On a CPU the suite compiles at XLA's optimisation level 0, which halves it;
 # AGPO_TEST_XLA_OPT=default compiles everything at the default.

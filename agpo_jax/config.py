@@ -108,27 +108,28 @@ class TrainConfig:
     keep_warmup_rows: bool = True  # keep the initial policy's rows in D_q after its first fit
     normalize_advantages: bool = True  # per minibatch (PPO's usual); false: raw advantages
     # Where the bonus is scored: in every step of the rollout's scan (true), or once after
-    # it on the whole [U, T, B] batch, one unroll of T*B rows at a time (false). The state
-    # the bonus reads is fixed during a rollout, so both give the same numbers; only the
-    # cost differs. False since session 15: on an H200 AGPO (iforest) trained at 79,477
-    # steps/s scoring after the rollout against 72,387 in the scan, with PPO at 81,601, in
-    # one call (experiments/results/bench_train.md, run 5; bench_train's agpo_if_scan row).
+    # it on the whole [U, T, B] batch, one unroll of T*B rows at a time (false, faster on a
+    # GPU: experiments/results/bench_train.md). The state the bonus reads is fixed during a
+    # rollout, so both give the same numbers.
     bonus_in_rollout: bool = False
     # Score the detectors with no loops in the compiled score: the forest's trees all at
     # once with their descents unrolled, and the calibration's search unrolled. Same
     # numbers up to float rounding; only the cost differs (bench_train's agpo_if_unroll row).
     detector_unroll: bool = False
-    # POfD discriminator.
+    # POfD's discriminator and RND's predictor are trained after each rollout for
+    # disc_steps / rnd_steps Adam steps of disc_batch / rnd_batch rows. 0 (the default) trains
+    # them as their papers do, alongside the policy: one step per PPO minibatch step
+    # (update_epochs x num_minibatches), each on a quarter of a minibatch's transitions
+    # (CleanRL's RND update_proportion).
     disc_hidden: Tuple[int, ...] = (64, 64)
-    disc_steps: int = 5
+    disc_steps: int = 0
     disc_learning_rate: float = 3e-4
-    disc_batch: int = 256
-    # RND.
+    disc_batch: int = 0
     rnd_hidden: Tuple[int, ...] = (64, 64)
     rnd_embedding: int = 32
-    rnd_steps: int = 5
+    rnd_steps: int = 0
     rnd_learning_rate: float = 1e-3
-    rnd_batch: int = 256
+    rnd_batch: int = 0
     # Behaviour cloning (ppo_bc): Section 5.1.
     bc_epochs: int = 40
     bc_learning_rate: float = 3e-4
@@ -171,12 +172,16 @@ class TrainConfig:
                  f"Choose one of: {', '.join(ENTROPY_ESTIMATORS)}.")
         positive = ("num_envs", "unroll_length", "batch_size", "num_minibatches", "update_epochs",
                     "num_evals", "num_eval_envs", "total_steps", "refit_every", "buffer_size",
-                    "buffer_insert", "n_trees", "disc_steps", "disc_batch", "rnd_steps",
-                    "rnd_batch", "bc_batch", "rnd_embedding", "ocsvm_samples")
+                    "buffer_insert", "n_trees", "bc_batch", "rnd_embedding", "ocsvm_samples")
         for name in positive:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 fail(name, f"must be a positive integer, got {value!r}", "Set it to 1 or more.")
+        for name in ("disc_steps", "disc_batch", "rnd_steps", "rnd_batch"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 0:
+                fail(name, f"must be a non-negative integer, got {value!r}",
+                     "Use 0 to match the PPO minibatches.")
         if self.episode_length < 0:
             fail("episode_length", "must be >= 0", "Use 0 for the task's own length.")
         if self.bc_epochs < 0:
@@ -255,6 +260,15 @@ class TrainConfig:
         steps no more envs than a rollout step does."""
         cap = max(1, self.num_envs // self.num_eval_envs)
         return max(d for d in range(1, self.num_evals + 1) if self.num_evals % d == 0 and d <= cap)
+
+    @property
+    def auxiliary_steps(self) -> tuple:
+        """(disc_steps, disc_batch, rnd_steps, rnd_batch) with 0s resolved: the PPO update's
+        minibatch steps, and a quarter of a minibatch's transitions."""
+        steps = self.update_epochs * self.num_minibatches
+        rows = max(1, self.batch_size * self.unroll_length // 4)
+        return (self.disc_steps or steps, self.disc_batch or rows,
+                self.rnd_steps or steps, self.rnd_batch or rows)
 
     @property
     def num_updates(self) -> int:

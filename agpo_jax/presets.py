@@ -29,7 +29,7 @@ _BRAX_HALFCHEETAH = dict(
     episode_length=1000, num_evals=20, num_eval_envs=128, total_steps=20_000_000,
     clip_epsilon=0.3, max_grad_norm=0.0, adam_eps=1e-8, gae_lambda=0.95, value_cost=0.5,
     n_trees=100, sample_size=256, buffer_size=65_536, buffer_insert=8_192, refit_every=5,
-    bonus_scale=0.1, disc_batch=1024, rnd_batch=1024,
+    bonus_scale=0.1,
 )
 
 PRESETS: Dict[str, Dict[str, Any]] = {
@@ -63,7 +63,7 @@ PRESETS: Dict[str, Dict[str, Any]] = {
 # reward scaling 10, 2048 envs, batch 1024; Brax's optimiser as above (it sets no max_grad_norm).
 # These keep our own loss (TrainConfig's defaults), not _BRAX_LOSS: on the CPU cartpole
 # check (this preset scaled to 256 envs, 2 seeds, 5.9M steps) ours reached 430 and Brax's
-# loss 255 (ppo_vs_brax.md, session 8), and the shipped cartpole pool was made with ours.
+# loss 255 (ppo_vs_brax.md), and the shipped cartpole pool was made with ours.
 _PLAYGROUND_DMC = dict(
     num_envs=2048, batch_size=1024, unroll_length=30, num_minibatches=32, update_epochs=16,
     discounting=0.995, learning_rate=1e-3, entropy_cost=1e-2, reward_scaling=10.0,
@@ -71,7 +71,7 @@ _PLAYGROUND_DMC = dict(
     num_evals=10, num_eval_envs=128, total_steps=20_000_000, clip_epsilon=0.3,
     max_grad_norm=0.0, adam_eps=1e-8,
     n_trees=100, sample_size=256, buffer_size=65_536, buffer_insert=8_192, refit_every=5,
-    bonus_scale=0.1, disc_batch=1024, rnd_batch=1024,
+    bonus_scale=0.1,
 )
 PRESETS["cartpole_swingup"] = dict(_PLAYGROUND_DMC)
 PRESETS["cartpole_swingup_sparse"] = dict(_PLAYGROUND_DMC)

@@ -12,7 +12,7 @@ Rows, each in its own subprocess so that its peak GPU memory is its own:
              learn = GAE + epochs x minibatches, evaluate), to show where the time goes
   agpo_if_scan, pieces_agpo_if_scan (not in the default set) agpo_if and its pieces with
              bonus_in_rollout=true: the bonus scored in every step of the rollout's scan
-             (the default until session 15; agpo_if scores it once after each rollout)
+             (agpo_if scores it once after each rollout)
   agpo_if_unroll, agpo_if_scan_unroll (not in the default set) agpo_if, and agpo_if_scan,
              with detector_unroll=true: scores with no loops in them
   eval_batch (not in the default set) one eval alone, then the preset's config.eval_batch
@@ -263,8 +263,8 @@ _ROW_FUNCTIONS = {
     "agpo_svm": (row_ours, ("agpo", "ocsvm")), "agpo_if_5": (row_ours, ("agpo", "iforest", 5)),
     "pieces_ppo": (row_pieces, ("ppo",)), "pieces_agpo_if": (row_pieces, ("agpo", "iforest")),
     "pieces_agpo_svm": (row_pieces, ("agpo", "ocsvm")), "eval_batch": (row_eval_batch, ()),
-    # The bonus scored in every step of the rollout's scan instead of once after it (the
-    # default until session 15), and the detectors' scores with their loops unrolled
+    # The bonus scored in every step of the rollout's scan instead of once after it,
+    # and the detectors' scores with their loops unrolled
     # (config.detector_unroll).
     "agpo_if_scan": (row_ours, ("agpo", "iforest", 1, _IN_SCAN)),
     "pieces_agpo_if_scan": (row_pieces, ("agpo", "iforest", _IN_SCAN)),

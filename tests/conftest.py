@@ -23,7 +23,7 @@ if _OWN_CACHE:
 # Most of the CPU suite's time is XLA compiling small programs that then run for a moment.
 # At LLVM's optimisation level 0 those compiles take about half as long (measured:
 # two fig5/trainer tests in 37 s instead of 68 s), while long programs run about 4x slower
-# and round differently (results/cpu_measurements.md, session 26). So the suite compiles at
+# and round differently. So the suite compiles at
 # level 0, its subprocesses too (they inherit XLA_FLAGS).
 # AGPO_TEST_XLA_OPT=default keeps XLA's default everywhere; a GPU machine keeps it too, so
 # that GPU timings stay what a user sees.

@@ -10,7 +10,7 @@ it has followed Source 1, and the weaker sources' pairs less.
 This replaced an end-to-end test (3 seeds: AGPO's mean final return above POfD's and
 PPO's). That claim rested on one seed reaching the goal, and on a second CPU model
 one of POfD's seeds reached it too, so the test failed with the code unchanged
-(experiments/results/maze.md, session 47).
+(experiments/results/maze.md).
 """
 
 import jax

@@ -235,3 +235,13 @@ def test_agpo_ablation_switches(demos):
     state = emptied.warmup(jax.random.PRNGKey(1), emptied.init(jax.random.PRNGKey(0)),
                            random_batch(jax.random.PRNGKey(2)))
     assert int(state.buffer.count) == 0 and int(state.refits) == 1
+
+
+def test_discriminator_and_predictor_train_alongside_every_minibatch():
+    """By default one Adam step per PPO minibatch step, on a quarter of a minibatch."""
+    config = TrainConfig(update_epochs=4, num_minibatches=8, batch_size=64, unroll_length=20)
+    assert config.auxiliary_steps == (32, 320, 32, 320)
+    explicit = config.replace(disc_steps=5, rnd_batch=256)
+    assert explicit.auxiliary_steps == (5, 320, 32, 256)
+    with pytest.raises(ValueError, match="config field 'rnd_steps': must be a non-negative"):
+        TrainConfig(rnd_steps=-1)

@@ -47,8 +47,8 @@ def test_bench_train_tiny_runs(tmp_path):
 
 
 def test_bench_train_row_cut_off_keeps_where_it_was():
-    """Session 9 lost two GPU rows to --row-timeout with no clue where the time went: a row
-    cut off must keep the stage lines it printed before the cut."""
+    """A row cut off by --row-timeout keeps the stage lines it printed before the cut, so
+    that where the time went can be told."""
     import bench_train
 
     child = [sys.executable, "-c", "import sys, time; print('[t] trainer built', file=sys.stderr, "

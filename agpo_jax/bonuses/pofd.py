@@ -1,8 +1,9 @@
 """POfD's bonus (Kang et al. 2018; Eq. (5) of the AGPO paper): a GAIL-style discriminator.
 
 D(s, a) is the probability that a pair comes from the policy rather than the
-demonstrations. It is trained after every rollout for `disc_steps` Adam steps
-on balanced minibatches of policy and demo pairs (binary cross-entropy), and
+demonstrations. It is trained after every rollout on balanced minibatches of policy and demo
+pairs (binary cross-entropy), by default one Adam step per PPO minibatch step
+(`TrainConfig.auxiliary_steps`), and
 the bonus is -log D(s, a) = softplus(-logit): large where the policy's pairs
 look like the demos'. The trainer scales it by lambda (= `bonus_scale`).
 Inputs are standardised with the demo pairs' statistics.
@@ -36,6 +37,7 @@ def make_pofd_bonus(config, demo_pairs: np.ndarray) -> Bonus:
     std = jnp.where(std > 1e-6, std, 1.0)
     net = make_mlp(demo_pairs.shape[1], config.disc_hidden, 1)
     optimizer = optax.adam(config.disc_learning_rate)
+    steps, rows = config.auxiliary_steps[:2]
 
     def logit(params, pairs):
         """log-odds that pairs [..., obs + act] come from the policy."""
@@ -62,10 +64,8 @@ def make_pofd_bonus(config, demo_pairs: np.ndarray) -> Bonus:
         flat = flatten(batch)
         pairs = jnp.concatenate([flat.obs, flat.action], axis=-1)
         key_policy, key_demo = jax.random.split(key)
-        policy_idx = jax.random.randint(key_policy, (config.disc_steps, config.disc_batch), 0,
-                                        pairs.shape[0])
-        demo_idx = jax.random.randint(key_demo, (config.disc_steps, config.disc_batch), 0,
-                                      demo_pairs.shape[0])
+        policy_idx = jax.random.randint(key_policy, (steps, rows), 0, pairs.shape[0])
+        demo_idx = jax.random.randint(key_demo, (steps, rows), 0, demo_pairs.shape[0])
 
         def step(carry, idx):
             params, opt_state = carry

@@ -5,7 +5,10 @@ observation, normalised by running statistics and clipped to [-5, 5]. The raw
 intrinsic reward is |g(s') - f(s')|^2 (mean over the embedding). It is divided
 by a running standard deviation of its discounted return, kept per env as in
 the paper. The running std is updated after each rollout, so a rollout's
-bonuses use the std of the rollouts before it.
+bonuses use the std of the rollouts before it. The predictor is trained after
+each rollout, by default one Adam step per PPO minibatch step on a quarter of a
+minibatch's worth of next states (`TrainConfig.auxiliary_steps`), as the RND
+paper trains it on a share of every minibatch.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ def make_rnd_bonus(config, obs_size: int, num_envs: int) -> Bonus:
     target_net = make_mlp(obs_size, config.rnd_hidden, config.rnd_embedding)
     predictor_net = make_mlp(obs_size, config.rnd_hidden, config.rnd_embedding)
     optimizer = optax.adam(config.rnd_learning_rate)
+    steps, rows = config.auxiliary_steps[2:]
     gamma = config.discounting
 
     def _inputs(state, next_obs):
@@ -73,7 +77,7 @@ def make_rnd_bonus(config, obs_size: int, num_envs: int) -> Bonus:
         return_stats = normalizer.update(state.return_stats, returns.reshape(-1, 1))
         obs_stats = normalizer.update(state.obs_stats, next_obs)
         flat_next = flatten(batch).next_obs
-        idx = jax.random.randint(key, (config.rnd_steps, config.rnd_batch), 0, flat_next.shape[0])
+        idx = jax.random.randint(key, (steps, rows), 0, flat_next.shape[0])
 
         def step(carry, rows):
             predictor, opt_state = carry
