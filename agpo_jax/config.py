@@ -21,6 +21,9 @@ import jax.numpy as jnp
 from flax import struct
 
 METHODS = ("ppo", "ppo_bc", "pofd", "rnd", "agpo")
+# Settings a method brings, under the task's preset and the user's flags: RND's
+# advantage coefficients are its paper's (extrinsic 2 : intrinsic 1).
+METHOD_DEFAULTS = {"rnd": dict(bonus_scale=1.0, extrinsic_scale=2.0)}
 DETECTORS = ("iforest", "ocsvm")
 ADVANTAGE_ESTIMATORS = ("gae", "brax")
 ENTROPY_ESTIMATORS = ("rollout", "resample")
@@ -40,6 +43,8 @@ class HParams:
     value_cost: Any
     reward_scaling: Any
     bonus_scale: Any  # beta for AGPO, lambda for POfD, the intrinsic coefficient for RND
+    intrinsic_discounting: Any  # RND's intrinsic return (with rnd_value_head)
+    extrinsic_scale: Any  # the extrinsic advantage's coefficient (with rnd_value_head)
 
 
 _HPARAM_FIELDS = tuple(f.name for f in dataclasses.fields(HParams))
@@ -91,6 +96,8 @@ class TrainConfig:
     value_cost: float = 0.5
     reward_scaling: float = 1.0
     bonus_scale: float = 0.1
+    intrinsic_discounting: float = 0.99
+    extrinsic_scale: float = 1.0
     # AGPO detectors (Section 4; Algorithm 1).
     refit_every: int = 5
     buffer_size: int = 16_384
@@ -130,6 +137,10 @@ class TrainConfig:
     rnd_steps: int = 0
     rnd_learning_rate: float = 1e-3
     rnd_batch: int = 0
+    # RND's own value head for the intrinsic return, non-episodic, with its own discount;
+    # the advantages mix as extrinsic_scale * A_E + bonus_scale * A_I (the RND paper's 2 : 1
+    # is METHOD_DEFAULTS' rnd entry). False: one head learns from R + bonus_scale * B.
+    rnd_value_head: bool = True
     # Behaviour cloning (ppo_bc): Section 5.1.
     bc_epochs: int = 40
     bc_learning_rate: float = 3e-4
@@ -205,13 +216,14 @@ class TrainConfig:
                      "policy_init_scale", "disc_learning_rate", "rnd_learning_rate", "bc_learning_rate"):
             if not getattr(self, name) > 0:
                 fail(name, f"must be > 0, got {getattr(self, name)!r}", "Use a positive value.")
-        for name in ("discounting", "gae_lambda"):
+        for name in ("discounting", "gae_lambda", "intrinsic_discounting"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 fail(name, f"must lie in [0, 1], got {getattr(self, name)!r}", "E.g. 0.99 / 0.95.")
         if not 0.0 < self.ocsvm_nu <= 1.0:
             fail("ocsvm_nu", f"must lie in (0, 1], got {self.ocsvm_nu}", "E.g. 0.5.")
-        if self.entropy_cost < 0 or self.value_cost < 0 or self.bonus_scale < 0:
-            fail("entropy_cost/value_cost/bonus_scale", "must be >= 0", "Use a non-negative value.")
+        for name in ("entropy_cost", "value_cost", "bonus_scale", "extrinsic_scale"):
+            if getattr(self, name) < 0:
+                fail(name, f"must be >= 0, got {getattr(self, name)!r}", "Use a non-negative value.")
         for name in ("solver_iterations", "ls_iterations"):
             if getattr(self, name) < 0:
                 fail(name, f"must be >= 0, got {getattr(self, name)}", "0 keeps the model's own.")
@@ -273,6 +285,10 @@ class TrainConfig:
     @property
     def num_updates(self) -> int:
         return self.updates_per_eval * self.num_evals
+
+    @property
+    def intrinsic_value_head(self) -> bool:
+        return self.method == "rnd" and self.rnd_value_head
 
     @property
     def uses_demos(self) -> bool:

@@ -101,14 +101,16 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def resolve_config(args: argparse.Namespace):
-    """TrainConfig from defaults <- preset <- flags; raises ValueError naming a bad field."""
-    from agpo_jax.config import TrainConfig
+    """TrainConfig from defaults <- preset <- method defaults <- flags; raises ValueError
+    naming a bad field."""
+    from agpo_jax.config import METHOD_DEFAULTS, TrainConfig
     from agpo_jax.presets import preset
 
     given = {f.name: getattr(args, f.name) for f in dataclasses.fields(TrainConfig)
              if getattr(args, f.name) is not None}
     env = given.get("env", TrainConfig.env)
     values = dict(preset(env))
+    values.update(METHOD_DEFAULTS.get(given.get("method", TrainConfig.method), {}))
     values.update(given)
     return TrainConfig(**{"env": env, **values}), given
 

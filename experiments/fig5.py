@@ -70,12 +70,13 @@ def progress_folder(path: str) -> str:
 
 def cell_config(task: str, method: str, steps: int, overrides: dict):
     """The cell's TrainConfig: the task's preset, the steps, the overrides, the method."""
-    from agpo_jax.config import TrainConfig
+    from agpo_jax.config import METHOD_DEFAULTS, TrainConfig
     from agpo_jax.methods import method_fields
     from agpo_jax.presets import preset
 
-    return TrainConfig(**{**dict(preset(task), env=task, total_steps=steps, **overrides),
-                          **method_fields(method)})
+    fields = method_fields(method)
+    return TrainConfig(**{**preset(task), **METHOD_DEFAULTS.get(fields["method"], {}), "env": task,
+                          "total_steps": steps, **overrides, **fields})
 
 
 def programs(config, seeds, betas=None):

@@ -245,3 +245,24 @@ def test_discriminator_and_predictor_train_alongside_every_minibatch():
     assert explicit.auxiliary_steps == (5, 320, 32, 256)
     with pytest.raises(ValueError, match="config field 'rnd_steps': must be a non-negative"):
         TrainConfig(rnd_steps=-1)
+
+
+def test_rnd_trains_a_second_value_head_with_its_papers_coefficients():
+    from agpo_jax import envs, train as cli
+    from agpo_jax.methods import build
+    args = cli.build_parser().parse_args(["--method", "rnd"])
+    config = cli.resolve_config(args)[0]
+    assert (config.bonus_scale, config.extrinsic_scale) == (1.0, 2.0)  # RND's 1 : 2
+    assert cli.resolve_config(cli.build_parser().parse_args(
+        ["--method", "rnd", "--bonus-scale", "0.3"]))[0].bonus_scale == 0.3
+    config = config.replace(env="probe_constant", num_envs=8, batch_size=8, num_minibatches=2,
+                            unroll_length=5, update_epochs=2, total_steps=800, num_evals=2,
+                            num_eval_envs=2, policy_hidden=(8,), value_hidden=(8,))
+    trainer = build(config, env=envs.make("probe_constant"))
+    state, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(0), config.hparams())
+    kernel = jax.tree.leaves(state.params["value"])[-1]
+    assert kernel.shape[-1] == 2  # the extrinsic and the intrinsic value
+    assert np.isfinite(np.asarray(metrics["train/value_loss"])).all()
+    single = build(config.replace(rnd_value_head=False), env=envs.make("probe_constant"))
+    state1, _ = jax.jit(single.train)(jax.random.PRNGKey(0), config.hparams())
+    assert jax.tree.leaves(state1.params["value"])[-1].shape[-1] == 1

@@ -1,3 +1,4 @@
+import jax.numpy as jnp
 import numpy as np
 
 from agpo_jax.trainer.gae import compute_brax_advantages, compute_gae
@@ -75,3 +76,26 @@ def test_brax_estimator_matches_python_loop_and_weights_its_tail_by_gamma():
     np.testing.assert_allclose(np.asarray(adv)[:-1][inside], (delta[:-1] + 0.95 * gae[1:])[inside],
                                rtol=1e-5, atol=1e-5)
     assert not np.allclose(np.asarray(adv), gae)
+
+
+def test_two_heads_run_the_intrinsic_return_across_episode_ends():
+    from agpo_jax.trainer.gae import two_head_advantages
+    rng = np.random.default_rng(0)
+    T, B = 6, 3
+    rewards, values, next_values = (jnp.asarray(rng.normal(size=(T, B, 2)), jnp.float32)
+                                    for _ in range(3))
+    done = jnp.zeros((T, B)).at[2, 1].set(1.0)
+    terminated = done
+    adv, targets = two_head_advantages(compute_gae, rewards, values, next_values, terminated,
+                                       done, (0.9, 0.99), 0.95, (2.0, 0.5))
+    ext = compute_gae(rewards[..., 0], values[..., 0], next_values[..., 0], terminated, done,
+                      0.9, 0.95)
+    zeros = jnp.zeros((T, B))
+    int_ = compute_gae(rewards[..., 1], values[..., 1], next_values[..., 1], zeros, zeros,
+                       0.99, 0.95)
+    np.testing.assert_allclose(adv, 2.0 * ext[0] + 0.5 * int_[0], rtol=1e-6)
+    np.testing.assert_allclose(targets, jnp.stack([ext[1], int_[1]], -1), rtol=1e-6)
+    # The episode end at t=2 cuts the extrinsic recursion, not the intrinsic one.
+    episodic = compute_gae(rewards[..., 1], values[..., 1], next_values[..., 1], terminated, done,
+                           0.99, 0.95)
+    assert abs(float(int_[0][2, 1] - episodic[0][2, 1])) > 1e-3

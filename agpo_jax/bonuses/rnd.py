@@ -40,7 +40,9 @@ def make_rnd_bonus(config, obs_size: int, num_envs: int) -> Bonus:
     predictor_net = make_mlp(obs_size, config.rnd_hidden, config.rnd_embedding)
     optimizer = optax.adam(config.rnd_learning_rate)
     steps, rows = config.auxiliary_steps[2:]
-    gamma = config.discounting
+    # The running std of the intrinsic return, by the intrinsic head's discount (a static
+    # copy of it: a vmapped sweep of intrinsic_discounting reaches the value head, not this).
+    gamma = config.intrinsic_discounting if config.rnd_value_head else config.discounting
 
     def _inputs(state, next_obs):
         return jnp.clip(normalizer.normalize(state.obs_stats, next_obs), -5.0, 5.0)

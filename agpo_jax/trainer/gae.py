@@ -58,3 +58,25 @@ def compute_brax_advantages(rewards, values, next_values, terminated, done, disc
 
 
 ESTIMATORS = {"gae": compute_gae, "brax": compute_brax_advantages}
+
+
+def two_head_advantages(estimator, rewards, values, next_values, terminated, done, discounts,
+                        gae_lambda, scales):
+    """RND's two value heads (Burda et al. 2018, Section 2.3): an episodic extrinsic return
+    and a non-episodic intrinsic one, each with its own discount, advantages mixed.
+
+    Args:
+        rewards, values, next_values: [T, B, 2], head 0 extrinsic, head 1 intrinsic.
+        terminated, done: [T, B], for the extrinsic head only: the intrinsic return runs
+            on across episode ends (an episode's end is not the end of novelty).
+        discounts: (gamma_E, gamma_I); scales: (c_E, c_I).
+    Returns:
+        (advantages [T, B] = c_E A_E + c_I A_I, targets [T, B, 2])
+    """
+    extrinsic = estimator(rewards[..., 0], values[..., 0], next_values[..., 0], terminated, done,
+                          discounts[0], gae_lambda)
+    never = jnp.zeros_like(done)
+    intrinsic = estimator(rewards[..., 1], values[..., 1], next_values[..., 1], never, never,
+                          discounts[1], gae_lambda)
+    advantages = scales[0] * extrinsic[0] + scales[1] * intrinsic[0]
+    return advantages, jnp.stack([extrinsic[1], intrinsic[1]], axis=-1)

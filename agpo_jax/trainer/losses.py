@@ -48,7 +48,10 @@ def ppo_loss(params: Dict[str, Any], nets: LossNetworks, obs: jax.Array, raw_act
         advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
     clipped = jnp.clip(ratio, 1.0 - hparams.clip_epsilon, 1.0 + hparams.clip_epsilon)
     policy_loss = -jnp.mean(jnp.minimum(ratio * advantages, clipped * advantages))
-    value_loss = 0.5 * jnp.mean((nets.value_apply(params["value"], obs) - targets) ** 2)
+    squared = (nets.value_apply(params["value"], obs) - targets) ** 2
+    if squared.ndim > advantages.ndim:  # several value heads: each head's loss, summed
+        squared = squared.sum(-1)
+    value_loss = 0.5 * jnp.mean(squared)
     entropy = jnp.mean(networks.entropy(logits, entropy_raw))
     loss = policy_loss + hparams.value_cost * value_loss - hparams.entropy_cost * entropy
     approx_kl = jnp.mean((ratio - 1.0) - jnp.log(ratio))

@@ -49,8 +49,11 @@ def make_policy_network(obs_size: int, action_size: int, hidden: Sequence[int],
     return make_mlp(obs_size, hidden, 2 * action_size, final_scale=final_scale)
 
 
-def make_value_network(obs_size: int, hidden: Sequence[int]) -> Network:
-    net = make_mlp(obs_size, hidden, 1)
+def make_value_network(obs_size: int, hidden: Sequence[int], heads: int = 1) -> Network:
+    """V(s) [...], or with heads > 1 one value per head [..., heads] (RND's two returns)."""
+    net = make_mlp(obs_size, hidden, heads)
+    if heads > 1:
+        return Network(net.init, net.apply)
     return Network(net.init, lambda params, obs: net.apply(params, obs)[..., 0])
 
 

@@ -32,7 +32,7 @@ from agpo_jax.bonuses.base import Bonus, BonusBatch, zero_bonus
 from agpo_jax.config import HParams, TrainConfig
 from agpo_jax.envs import Env, EpisodeWrapper, FiniteGuard, VmapWrapper, wrap
 from agpo_jax.trainer import guard, losses, networks, normalizer
-from agpo_jax.trainer.gae import ESTIMATORS
+from agpo_jax.trainer.gae import ESTIMATORS, two_head_advantages
 
 
 class Transition(NamedTuple):
@@ -130,7 +130,8 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
     obs_size, action_size = env.observation_size, env.action_size
     policy_net = networks.make_policy_network(obs_size, action_size, config.policy_hidden,
                                              config.policy_init_scale)
-    value_net = networks.make_value_network(obs_size, config.value_hidden)
+    two_heads = config.intrinsic_value_head
+    value_net = networks.make_value_network(obs_size, config.value_hidden, 2 if two_heads else 1)
     adam = optax.scale_by_adam(eps=config.adam_eps)
     optimizer = (optax.chain(optax.clip_by_global_norm(config.max_grad_norm), adam)
                  if config.max_grad_norm > 0 else adam)
@@ -234,8 +235,21 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
     estimator = ESTIMATORS[config.advantage_estimator]
 
     def _learning_reward(data, hparams):
-        """T = R + beta * B, scaled: the reward the update learns from."""
+        """T = R + beta * B, scaled: the reward the update learns from. With RND's two
+        heads, [..., 2]: the scaled env reward, and the bonus for the intrinsic head."""
+        if two_heads:
+            return jnp.stack([hparams.reward_scaling * data.reward, data.bonus], axis=-1)
         return hparams.reward_scaling * (data.reward + hparams.bonus_scale * data.bonus)
+
+    def _estimate(rewards, values, next_values, terminated, done, hparams):
+        """Advantages [T, B] and value targets of one [T, B] unroll (or its sequences)."""
+        if two_heads:
+            return two_head_advantages(
+                estimator, rewards, values, next_values, terminated, done,
+                (hparams.discounting, hparams.intrinsic_discounting), hparams.gae_lambda,
+                (hparams.extrinsic_scale, hparams.bonus_scale))
+        return estimator(rewards, values, next_values, terminated, done, hparams.discounting,
+                         hparams.gae_lambda)
 
     def _batch_values(params, obs_stats, obs):
         """V of a rollout's observations [U, T, B, obs], one unroll at a time (as
@@ -249,9 +263,8 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         values = _batch_values(params, obs_stats, data.obs)
         next_values = _batch_values(params, obs_stats, data.next_obs)
         rewards = _learning_reward(data, hparams)
-        over_unrolls = jax.vmap(estimator, in_axes=(0, 0, 0, 0, 0, None, None))
-        return over_unrolls(rewards, values, next_values, data.terminated, data.done,
-                            hparams.discounting, hparams.gae_lambda)
+        over_unrolls = jax.vmap(lambda *unroll: _estimate(*unroll, hparams))
+        return over_unrolls(rewards, values, next_values, data.terminated, data.done)
 
     def _sequence_advantages(params, obs_stats, data, final_values, hparams):
         """Advantages of [T, b] sequences with the current value net, as Brax's loss has them.
@@ -265,10 +278,11 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         last = value_net.apply(params["value"], _normalize(obs_stats, data.next_obs[-1]))
         following = jnp.concatenate([values[1:], last[None]], axis=0)
         ended_inside = (data.done > 0).at[-1].set(False)
+        if two_heads:
+            ended_inside = ended_inside[..., None]
         next_values = jnp.where(ended_inside, final_values, following)
         rewards = _learning_reward(data, hparams)
-        return estimator(rewards, values, next_values, data.terminated, data.done,
-                         hparams.discounting, hparams.gae_lambda)
+        return _estimate(rewards, values, next_values, data.terminated, data.done, hparams)
 
     def _learn(params, opt_state, obs_stats, data, hparams, key):
         """Advantages (here, or per minibatch), then update_epochs x num_minibatches steps."""
