@@ -8,7 +8,8 @@ separate processes, `--jobs` at a time, so several small cells share one GPU.
 
     python experiments/preset_sweep.py --task cartpole_swingup --task finger_spin --jobs 8
     python experiments/preset_sweep.py --list
-    python experiments/preset_sweep.py --report     # presets.md's sweep table, curves
+    python experiments/preset_sweep.py --report     # the sweep's table
+    python experiments/preset_sweep.py --write      # presets.json and presets.md, curves
 
 The rule that picks a task's preset is fixed here, before the cells run (`choose`):
 the candidate with the highest 5-seed mean final return; a candidate whose mean is
@@ -157,6 +158,67 @@ def report():
     return "\n".join(lines)
 
 
+def chosen_records() -> dict:
+    """{task: (candidate, record)} of the chosen candidate of every task with recorded cells;
+    a sparse task's own cell at its dense task's choice, where recorded."""
+    out = {}
+    for task in FAMILY:
+        records = load(task)
+        if records:
+            best = choose(records)
+            out[task] = (best, records[best])
+    for sparse, dense in DENSE_OF.items():
+        if dense in out and os.path.exists(record_path(sparse, out[dense][0])):
+            with open(record_path(sparse, out[dense][0])) as f:
+                out[sparse] = (out[dense][0], json.load(f))
+    return out
+
+
+def write(results_dir: str) -> list:
+    """presets.json (one entry per task, from the chosen cells) and a curve PNG per task."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from provenance import write_json
+
+    entries = {}
+    for task, (candidate, rec) in chosen_records().items():
+        entries[task] = dict(candidate=candidate, return_mean=rec["final_mean"],
+                             return_std=rec["final_std"], seeds=rec["seeds"],
+                             env_steps=rec["env_steps_per_seed"],
+                             steps_per_update=steps_per_update(rec["config"]),
+                             gpu_minutes=rec["gpu_minutes"], device=rec["device"],
+                             commit=rec["commit"], command=rec["command"])
+    written = []
+    if entries:
+        path = os.path.join(results_dir, "presets.json")
+        write_json(path, entries)
+        written.append(path)
+    for task in FAMILY:
+        records = load(task)
+        if not records:
+            continue
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for candidate, rec in records.items():
+            returns = np.asarray(rec["task_return"])
+            mean, std = returns.mean(1), returns.std(1)
+            ax.plot(rec["steps"], mean, label=f"{candidate} ({steps_per_update(rec['config']):,}/update)")
+            ax.fill_between(rec["steps"], mean - std, mean + std, alpha=0.2)
+        ax.set_title(f"PPO on {task}: preset candidates, {records[next(iter(records))]['seeds']} seeds")
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("eval return")
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        path = os.path.join(results_dir, "presets", f"{task}.png")
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", action="append", default=[], choices=sorted(FAMILY))
@@ -168,6 +230,8 @@ def main(argv=None):
     parser.add_argument("--logs", default=os.path.join(SWEEP, "logs"))
     parser.add_argument("--list", action="store_true")
     parser.add_argument("--report", action="store_true")
+    parser.add_argument("--write", action="store_true",
+                        help="write experiments/results/presets.json and the curves")
     args = parser.parse_args(argv)
     if args.jobs < 1:
         parser.error(f"--jobs {args.jobs}: give 1 or more")
@@ -184,6 +248,10 @@ def main(argv=None):
         return
     if args.report:
         print(report())
+        return
+    if args.write:
+        for path in write(os.path.join(ROOT, "experiments", "results")):
+            print(path)
         return
     if not args.task:
         parser.error("give --task (or --list / --report)")

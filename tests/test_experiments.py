@@ -401,3 +401,30 @@ def test_fig5_memory_reports_the_cell_program_without_training(tmp_path, capsys)
     assert 0 < one["temp_bytes"] < whole_batch_layer, one
     four = fig5.main(argv + ["--seeds", "4"])
     assert four["argument_bytes"] > 3 * one["argument_bytes"]
+
+
+def test_preset_sweep_rule_picks_the_best_then_the_bigger_update():
+    import preset_sweep
+
+    def rec(mean, std, batch):
+        return dict(final_mean=mean, final_std=std, seeds=5,
+                    config=dict(num_envs=2048, unroll_length=30, batch_size=batch,
+                                num_minibatches=8))
+    # u1 is best by more than a standard error of the difference: it wins.
+    assert preset_sweep.choose({"playground": rec(300, 10, 1024), "u1": rec(700, 20, 256)}) == "u1"
+    # Within one standard error (hypot(89, 89) = 126 > 100): the bigger update wins.
+    assert preset_sweep.choose({"playground": rec(600, 200, 1024), "u1": rec(700, 200, 256)}) == "playground"
+    with pytest.raises(ValueError):
+        preset_sweep.choose({})
+
+
+def test_every_preset_validates_for_every_method():
+    from agpo_jax import envs
+    from agpo_jax.config import METHOD_DEFAULTS, METHODS, TrainConfig
+    from agpo_jax.presets import PRESETS
+    assert set(PRESETS) >= set(envs.names()) - {"probe_constant", "probe_target"}
+    for task, values in PRESETS.items():
+        for method in METHODS:
+            config = TrainConfig(**{**values, **METHOD_DEFAULTS.get(method, {}), "env": task,
+                                    "method": method})
+            assert config.total_steps // config.steps_per_update >= config.num_evals, task
