@@ -132,7 +132,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
 
     import progress
     from agpo_jax.methods import build
-    from agpo_jax.train import DIAGNOSTICS
+    from agpo_jax.cli import DIAGNOSTICS
     from agpo_jax.trainer import guard
     from eval_queue import EvalQueue, check_group
 
@@ -200,7 +200,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
         "steps": [r["step"] for r in rows],
         "task_return": [r["task_return"] for r in rows],  # [evals][programs]
         "episode_return": [r["episode_return"] for r in rows],
-        # Training diagnostics of each chunk, {name: [evals][programs]} (agpo_jax.train.DIAGNOSTICS).
+        # Training diagnostics of each chunk, {name: [evals][programs]} (agpo_jax.cli.DIAGNOSTICS).
         "diagnostics": {k: [chunk.get(k) for chunk in meta.get("diagnostics", [])]
                         for k in DIAGNOSTICS},
         "final_mean": float(final.mean()), "final_std": float(final.std()),

@@ -248,7 +248,7 @@ def test_discriminator_and_predictor_train_alongside_every_minibatch():
 
 
 def test_rnd_trains_a_second_value_head_with_its_papers_coefficients():
-    from agpo_jax import envs, train as cli
+    from agpo_jax import cli, envs
     from agpo_jax.methods import build
     args = cli.build_parser().parse_args(["--method", "rnd"])
     config = cli.resolve_config(args)[0]

@@ -4,7 +4,7 @@ import os
 import numpy as np
 import pytest
 
-from agpo_jax import train as cli
+from agpo_jax import cli
 
 TINY = ["--env", "maze", "--num-envs", "8", "--batch-size", "8", "--num-minibatches", "2",
         "--unroll-length", "5", "--update-epochs", "1", "--num-evals", "3", "--num-eval-envs", "2",

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from agpo_jax import checkpoint, envs
-from agpo_jax import train as cli
+from agpo_jax import cli
 from agpo_jax.config import TrainConfig
 from agpo_jax.envs.base import Env, State
 from conftest import xla_env

@@ -1,0 +1,80 @@
+"""Training and trained policies from Python, as Brax's `ppo.train` and `make_inference_fn`.
+
+    config = agpo_jax.TrainConfig(env="maze", method="agpo", total_steps=500_000)
+    result = agpo_jax.train(config, progress_fn=lambda step, m: print(step, m["eval/task_return"]))
+    act = result.policy                 # jittable: obs [..., obs_size] -> action [..., act_size]
+    act = agpo_jax.load_policy(result.run_dir)   # the same policy, from the run's checkpoint
+
+`train` is the CLI's run: it writes the run folder (config.json, metrics.csv, checkpoints)
+and can be continued with `python -m agpo_jax.train --out RUN_DIR --resume`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from typing import Any, Callable, Dict, List, NamedTuple, Optional
+
+
+class TrainResult(NamedTuple):
+    metrics: List[Dict[str, Any]]  # one row per eval, as in metrics.csv
+    policy: Callable               # seed 0's deterministic policy, jittable
+    run_dir: str
+    state: Any                     # the final TrainState, leaves [seeds, ...]
+
+
+def _policy_of(trainer, config, state, seed: int) -> Callable:
+    import jax
+
+    from agpo_jax.trainer import make_policy_fn
+
+    pick = lambda tree: jax.tree.map(lambda x: x[seed], tree)
+    return make_policy_fn(trainer.policy_apply, config.normalize_observations)(
+        pick(state.params["policy"]), pick(state.obs_stats))
+
+
+def train(config, progress_fn: Optional[Callable[[int, Dict[str, Any]], None]] = None, *,
+          seeds: int = 1, out: Optional[str] = None, eval_batch: int = 1) -> TrainResult:
+    """Trains `config` (a TrainConfig, presets not applied) with `seeds` vmapped seeds.
+
+    progress_fn(env_steps, metrics) is called after every eval, with namespaced metrics
+    ("eval/task_return", "train/entropy", ...) as arrays over seeds."""
+    from agpo_jax import cli
+
+    if seeds < 1:
+        raise ValueError(f"seeds must be at least 1, got {seeds}")
+    out = out or os.path.join("runs", f"{config.env}_{config.method}_{time.strftime('%Y%m%d-%H%M%S')}")
+    args = argparse.Namespace(out=out, seeds=seeds, resume=False, overwrite=False, devices=1,
+                              shard="env", tensorboard=False, no_plot=True, quiet=True,
+                              checkpoint_every=1, no_checkpoint=False, stop_after=None,
+                              eval_batch=eval_batch)
+    fail = lambda message: (_ for _ in ()).throw(ValueError(message))
+    group = cli._check_batching(args, config, None, fail)
+    cli._prepare_out(out, args, fail)
+    with cli._Interrupts() as interrupts:
+        result = cli._train(args, config, group, interrupts, on_eval=progress_fn)
+    policy = _policy_of(result["trainer"], config, result["state"], 0)
+    return TrainResult(result["rows"], policy, out, result["state"])
+
+
+def load_policy(run_dir: str, seed: int = 0) -> Callable:
+    """The deterministic policy of seed `seed` in the run's latest checkpoint, jittable."""
+    import jax
+
+    from agpo_jax import checkpoint
+    from agpo_jax.config import TrainConfig
+    from agpo_jax.methods import build
+
+    with open(os.path.join(run_dir, "config.json")) as f:
+        saved = json.load(f)
+    seeds = saved.pop("_seeds", 1)
+    if not 0 <= seed < seeds:
+        raise ValueError(f"{run_dir} has seeds 0..{seeds - 1}, not {seed}")
+    config = TrainConfig.from_dict(saved)
+    trainer = build(config)
+    keys = jax.random.split(jax.random.PRNGKey(config.seed), seeds)
+    template = jax.eval_shape(jax.vmap(trainer.init, in_axes=(0, None)), keys, config.hparams())
+    state, _ = checkpoint.restore(os.path.join(run_dir, "checkpoints"), template)
+    return _policy_of(trainer, config, state, seed)
