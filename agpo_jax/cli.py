@@ -465,6 +465,7 @@ def _train(args, config, group: int, interrupts: _Interrupts, on_eval=None) -> D
 def main(argv: Optional[List[str]] = None) -> None:
     """The console entry point: a user's mistake or a stopped run is one line, not a traceback."""
     from agpo_jax.demos import DemoError
+    from agpo_jax.envs import EnvError
     try:
         run(argv)
     except RunStopped as stop:
@@ -476,7 +477,7 @@ def main(argv: Optional[List[str]] = None) -> None:
             sys.stderr.flush()
             os._exit(130)
         sys.exit(stop.code)
-    except DemoError as error:
+    except (DemoError, EnvError) as error:
         print(f"error: {error}", file=sys.stderr)
         sys.exit(2)
     except KeyboardInterrupt:  # before the run began: nothing was written

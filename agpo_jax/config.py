@@ -160,8 +160,10 @@ class TrainConfig:
             if isinstance(value, float) and not math.isfinite(value):
                 fail(field.name, f"must be a finite number, got {value!r}",
                      f"Give a finite value (default {field.default!r}).")
-        if self.env not in envs.names():
-            fail("env", f"unknown env {self.env!r}", f"Choose one of: {', '.join(envs.names())}.")
+        try:
+            envs.check_name(self.env)
+        except envs.EnvError as error:
+            fail("env", str(error), "Choose a registered env, or brax:NAME / playground:NAME.")
         if self.method not in METHODS:
             fail("method", f"unknown method {self.method!r}", f"Choose one of: {', '.join(METHODS)}.")
         if self.detector not in DETECTORS:

@@ -294,11 +294,12 @@ def _rows(out):
 # ---- every kind of task through the CLI ----
 
 @pytest.mark.slow
-@pytest.mark.parametrize("task", ["hopper", "cartpole_swingup_sparse"])
-def test_mjx_tasks_train_checkpoint_and_resume(task, tmp_path):
-    """MJX states hold zero-size arrays, which orbax will not write on their own."""
+@pytest.mark.parametrize("task, method", [("brax:ant", "ppo"), ("cartpole_swingup_sparse", "agpo")])
+def test_mjx_tasks_train_checkpoint_and_resume(task, method, tmp_path):
+    """A Brax env by name and a Playground task. MJX states hold zero-size arrays, which
+    orbax will not write on their own."""
     out = str(tmp_path / "run")
-    argv = ["--env", task, "--method", "agpo", "--num-envs", "8", "--batch-size", "8",
+    argv = ["--env", task, "--method", method, "--num-envs", "8", "--batch-size", "8",
             "--num-minibatches", "2", "--unroll-length", "4", "--update-epochs", "1",
             "--steps", "256", "--num-evals", "2", "--num-eval-envs", "2", "--episode-length", "20",
             "--n-trees", "4", "--buffer-size", "64", "--buffer-insert", "16",
@@ -351,3 +352,19 @@ def test_bad_demo_files_are_one_line_errors(tmp_path, capsys):
 def test_a_demo_mix_must_name_every_source(tmp_path, capsys):
     fails_with(TINY + ["--demo-mix", "5,5,5", "--out", str(tmp_path / "r")],
                "demo mix names 3 sources but the pool has 4: give a count for every source", capsys)
+
+
+def test_brax_and_playground_envs_by_name(capsys, tmp_path):
+    env = envs.make("playground:AcrobotSwingup")
+    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    step = jax.jit(env.step)
+    for _ in range(3):
+        state = step(state, jnp.zeros(env.action_size))
+    assert state.obs.shape == (env.observation_size,) and np.isfinite(state.obs).all()
+    fails_with(["--env", "brax:nope", "--method", "ppo"], "brax has no env 'nope'; it has: ant,",
+               capsys)
+    fails_with(["--env", "playground:Nope", "--method", "ppo"],
+               "playground has no env 'Nope'; it has: AcrobotSwingup,", capsys)
+    # AGPO, POfD and BC need demonstrations; none ship for these.
+    fails_with(["--env", "brax:ant", "--method", "agpo", "--out", str(tmp_path / "r")],
+               "no demonstrations ship for env 'brax:ant' yet; pass your own with --demos", capsys)

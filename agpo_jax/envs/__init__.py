@@ -3,6 +3,8 @@
     env = envs.make("maze")                 # pure JAX, the embedded default
     env = envs.make("halfcheetah")          # Brax, backend="mjx"
     env = envs.make("cartpole_swingup_sparse")  # Playground, impl="jax"
+    env = envs.make("brax:ant")             # any Brax env, backend="mjx"
+    env = envs.make("playground:AcrobotSwingup")  # any Playground env, impl="jax"
 
 `make` returns the single, unbatched env; `envs.wrap(env)` gives the training
 stack (episode limit, vmap, auto-reset that keeps the true next observation).
@@ -23,14 +25,59 @@ def register(name: str, factory: Callable[..., Env]) -> None:
     _REGISTRY[name] = factory
 
 
+class EnvError(ValueError):
+    """A task that can't be built (an unknown name, a backend the trainer lacks)."""
+
+
+PREFIXES = ("brax:", "playground:")
+
+
 def names() -> list[str]:
+    """The registered tasks (any Brax or Playground env also runs as brax:NAME, playground:NAME)."""
     return sorted(_REGISTRY)
 
 
+def _backend_names(prefix: str) -> list[str]:
+    if prefix == "brax:":
+        from brax import envs as brax_envs
+        return sorted(brax_envs._envs)
+    from mujoco_playground import registry
+    return list(registry.ALL_ENVS)
+
+
+def check_name(name: str) -> None:
+    """Raises EnvError for a name that is neither registered nor a Brax or Playground env."""
+    prefix = next((p for p in PREFIXES if name.startswith(p)), None)
+    if prefix is None:
+        if name not in _REGISTRY:
+            raise EnvError(f"unknown env {name!r}; registered envs are: {', '.join(names())}; "
+                           f"or brax:NAME, playground:NAME")
+        return
+    known = _backend_names(prefix)
+    if name[len(prefix):] not in known:
+        raise EnvError(f"{prefix[:-1]} has no env {name[len(prefix):]!r}; it has: {', '.join(known)}")
+
+
 def make(name: str, **overrides) -> Env:
-    if name not in _REGISTRY:
-        raise ValueError(f"unknown env {name!r}; registered envs are: {', '.join(names())}.")
+    check_name(name)
+    if name.startswith("brax:"):
+        return _external(name, lambda: _brax(name[5:])(**overrides))
+    if name.startswith("playground:"):
+        return _external(name, lambda: _playground(name[11:])(**overrides))
     return _REGISTRY[name](**overrides)
+
+
+def _external(name: str, build: Callable[[], Env]) -> Env:
+    """Builds a Brax or Playground env, turning what it can't run into one EnvError line."""
+    try:
+        env = build()
+    except EnvError:
+        raise
+    except Exception as error:  # each backend raises its own kinds
+        text = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise EnvError(f"{name} does not build on the pure-JAX MJX pipeline "
+                       f"(backend='mjx', impl='jax'): {text}") from None
+    return env
 
 
 def _maze(**kw):
@@ -83,5 +130,5 @@ BRAX_TASKS = ("halfcheetah", "hopper", "reacher", "swimmer", "walker2d", "halfch
 # Tasks that need MJX (slow to compile on CPU); the rest are pure JAX.
 MJX_TASKS = BRAX_TASKS + ("cartpole_swingup", "cartpole_swingup_sparse", "finger_spin")
 
-__all__ = ["BRAX_TASKS", "AutoResetWrapper", "Env", "EpisodeWrapper", "FiniteGuard", "MJX_TASKS", "State", "VmapWrapper",
-           "make", "names", "register", "wrap"]
+__all__ = ["BRAX_TASKS", "AutoResetWrapper", "Env", "EnvError", "EpisodeWrapper", "FiniteGuard", "MJX_TASKS", "State", "VmapWrapper",
+           "check_name", "make", "names", "register", "wrap"]

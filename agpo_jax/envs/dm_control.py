@@ -23,8 +23,14 @@ class PlaygroundTask(Env):
 
         self.name = name
         overrides = {"impl": "jax", **config_overrides}
-        self.config = registry.get_default_config(PLAYGROUND_NAMES[name])
-        self.playground_env = registry.load(PLAYGROUND_NAMES[name], config_overrides=overrides)
+        playground_name = PLAYGROUND_NAMES.get(name, name)
+        self.config = registry.get_default_config(playground_name)
+        self.playground_env = registry.load(playground_name, config_overrides=overrides)
+        if not isinstance(self.playground_env.observation_size, int):
+            from agpo_jax.envs import EnvError
+            raise EnvError(f"playground:{playground_name} has dict observations "
+                           f"({', '.join(self.playground_env.observation_size)}); the trainer "
+                           f"takes one observation vector")
         self.observation_size = int(self.playground_env.observation_size)
         self.action_size = int(self.playground_env.action_size)
         self.episode_length = int(episode_length or self.config.episode_length)

@@ -42,7 +42,7 @@ def _make_brax_env(name: str, **kwargs):
                 self._exclude_current_positions_from_observation = True
 
         return MjxSwimmer(**kwargs)
-    return brax_envs.get_environment(BRAX_NAMES[name], backend="mjx", **kwargs)
+    return brax_envs.get_environment(BRAX_NAMES.get(name, name), backend="mjx", **kwargs)
 
 
 class BraxTask(Env):
