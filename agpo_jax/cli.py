@@ -168,7 +168,9 @@ class RunLog:
                 f.write(",".join(str(row.get(c, "")) for c in self.columns()) + "\n")
         os.replace(tmp, path)
 
-    def plot(self, title: str) -> Optional[str]:
+    def plot(self, title: str, sources=None) -> Optional[str]:
+        """The eval return's mean ± std over seeds; `sources` (the demo sources' mean
+        returns) as horizontal lines, as the paper's Fig. 5 draws them."""
         try:
             import matplotlib
             matplotlib.use("Agg")
@@ -184,6 +186,9 @@ class RunLog:
         mean, std = returns.mean(1), returns.std(1)
         ax.plot(steps, mean, label=f"mean of {self.seeds} seed(s)")
         ax.fill_between(steps, mean - std, mean + std, alpha=0.25)
+        for s, value in enumerate(sources if sources is not None else []):
+            if np.isfinite(value):
+                ax.axhline(value, ls="--", lw=0.8, color=f"C{s + 1}", label=f"demo Source {s + 1}")
         ax.set_xlabel("env steps")
         ax.set_ylabel("eval task return")
         ax.set_title(title)
@@ -453,12 +458,16 @@ def _train(args, config, group: int, interrupts: _Interrupts, on_eval=None) -> D
     print(f"compile {compile_time:.1f}s, train {train_time:.1f}s "
           f"({total_steps / max(train_time, 1e-9):,.0f} env steps/s over all seeds)")
     written = ["config.json", "metrics.csv"]
-    if not args.no_plot and log.rows and log.plot(f"{config.method} on {config.env}"):
+    sources = demos.source_returns() if demos is not None else None
+    if not args.no_plot and log.rows and log.plot(f"{config.method} on {config.env}", sources):
         written.append("learning_curve.png")
     if log.rows:
         print(_summary(config, log.rows[-1], args.seeds, demos))
     written += ["checkpoints/"] * (not args.no_checkpoint) + ["tensorboard/"] * args.tensorboard
     print(f"outputs in {out}/: {', '.join(written)}")
+    if not args.no_checkpoint:
+        picture = f" --picture {os.path.join(out, 'paths.png')}" if config.env.startswith("maze") else ""
+        print(f"watch the policy: python -m agpo_jax.play {out}{picture}")
     return result
 
 

@@ -98,3 +98,20 @@ def test_set_assignments_parse_like_the_flags():
         parse_assignments(["nope=1"])
     with pytest.raises(ValueError, match="write it as FIELD=VALUE"):
         parse_assignments(["num_envs"])
+
+
+def test_play_evaluates_a_run_and_draws_the_maze(tmp_path, capsys):
+    from agpo_jax import play
+    out = str(tmp_path / "run")
+    cli.run(TINY + ["--out", out, "--no-plot"])
+    assert f"watch the policy: python -m agpo_jax.play {out} --picture" in capsys.readouterr().out
+    picture = str(tmp_path / "paths.png")
+    play.main([out, "--episodes", "4", "--picture", picture])
+    text = capsys.readouterr().out
+    assert "maze: return -3.00 ± 0.00 over 4 episodes" in text  # a 480-step policy misses
+    from matplotlib.image import imread
+    image = imread(picture)
+    assert image.shape[0] > 200 and image[..., :3].std() > 0.05  # walls, goal and paths
+    with pytest.raises(SystemExit) as info:
+        play.main([str(tmp_path), "--episodes", "4"])
+    assert info.value.code == 2 and "does not exist; give a run folder" in capsys.readouterr().err

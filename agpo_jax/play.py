@@ -1,0 +1,121 @@
+"""`python -m agpo_jax.play RUN_DIR`: a trained run's deterministic policy, evaluated and drawn.
+
+    python -m agpo_jax.play runs/maze_agpo_X                       # return ± std, 10 episodes
+    python -m agpo_jax.play runs/maze_agpo_X --episodes 50 --seed 1
+    python -m agpo_jax.play runs/maze_agpo_X --picture maze.png     # the maze: paths drawn
+
+It loads the run's latest checkpoint (agpo_jax.load_policy), runs `--episodes`
+episodes of the policy's mean action on fresh envs in one jitted scan, and prints the
+task return's mean and std. On the maze `--picture` draws each episode's path over the
+walls, the start and the goal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from typing import Optional
+
+import numpy as np
+
+
+def rollout(env_name: str, policy, episodes: int, key, episode_length: Optional[int] = None):
+    """(task returns [episodes], observations [T + 1, episodes, obs], alive [T + 1, episodes])."""
+    import jax
+    import jax.numpy as jnp
+
+    from agpo_jax import envs
+
+    env = envs.make(env_name)
+    length = episode_length or env.episode_length
+    batched = envs.VmapWrapper(envs.EpisodeWrapper(envs.FiniteGuard(env), length))
+
+    @jax.jit
+    def run(key):
+        state = batched.reset(jax.random.split(key, episodes))
+
+        def step(carry, _):
+            state, total, alive = carry
+            state = batched.step(state, policy(state.obs))
+            total = total + alive * state.metrics["task_reward"]
+            alive_next = alive * (1.0 - state.done)
+            return (state, total, alive_next), (state.obs, alive)  # no auto-reset here
+
+        init = (state, jnp.zeros(episodes), jnp.ones(episodes))
+        (_, total, _), (path, alive) = jax.lax.scan(step, init, None, length=length)
+        return total, jnp.concatenate([state.obs[None], path]), jnp.concatenate(
+            [jnp.ones((1, episodes)), alive])
+
+    return jax.device_get(run(key))
+
+
+def draw_maze(path: str, env_name: str, observations, alive, returns) -> str:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle, Rectangle
+
+    from agpo_jax import envs
+    from agpo_jax.envs.maze import SIZE
+
+    maze = envs.make(env_name)
+    fig, ax = plt.subplots(figsize=(5, 5))
+    for x0, y0, x1, y1 in np.asarray(maze.walls):
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.3"))
+    ax.add_patch(Circle(np.asarray(maze.goal), maze.goal_radius, color="tab:green", alpha=0.4))
+    for i in range(observations.shape[1]):
+        steps = int(alive[:, i].sum())
+        xy = observations[:steps, i] * SIZE
+        ax.plot(xy[:, 0], xy[:, 1], lw=1, alpha=0.8)
+    ax.plot(*np.asarray(maze.start), "k^", ms=8, label="start")
+    ax.set_xlim(0, SIZE)
+    ax.set_ylim(0, SIZE)
+    ax.set_aspect("equal")
+    ax.set_title(f"{len(returns)} episodes, return {returns.mean():.2f} ± {returns.std():.2f}")
+    ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m agpo_jax.play",
+                                     description=__doc__.split("\n\n")[0])
+    parser.add_argument("run_dir")
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0, help="the eval episodes' key")
+    parser.add_argument("--policy-seed", type=int, default=0, help="which of the run's seeds")
+    parser.add_argument("--picture", default=None, metavar="FILE.png",
+                        help="the maze only: draw the episodes' paths")
+    args = parser.parse_args(argv)
+    config_path = os.path.join(args.run_dir, "config.json")
+    if not os.path.exists(config_path):
+        parser.exit(2, f"{parser.prog}: error: {config_path} does not exist; give a run folder\n")
+    if args.episodes < 1:
+        parser.exit(2, f"{parser.prog}: error: --episodes must be at least 1\n")
+    with open(config_path) as f:
+        saved = json.load(f)
+    env_name, episode_length = saved["env"], saved.get("episode_length") or None
+    if args.picture and not env_name.startswith("maze"):
+        parser.exit(2, f"{parser.prog}: error: --picture draws maze runs; {env_name} is not one\n")
+    import jax
+
+    from agpo_jax.api import load_policy
+    from agpo_jax.checkpoint import CheckpointError
+    try:
+        policy = load_policy(args.run_dir, seed=args.policy_seed)
+    except (CheckpointError, ValueError) as error:
+        parser.exit(2, f"{parser.prog}: error: {error}\n")
+    returns, observations, alive = rollout(env_name, policy, args.episodes,
+                                           jax.random.PRNGKey(args.seed), episode_length)
+    print(f"{env_name}: return {returns.mean():.2f} ± {returns.std():.2f} over {args.episodes} "
+          f"episodes (seed {args.policy_seed}'s policy, deterministic)")
+    if args.picture:
+        print(f"paths: {draw_maze(args.picture, env_name, observations, alive, returns)}")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])
