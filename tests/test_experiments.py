@@ -419,10 +419,10 @@ def test_preset_sweep_rule_picks_the_best_then_the_bigger_update():
 
 
 def test_every_preset_validates_for_every_method():
-    from agpo_jax import envs
+    import fig5
     from agpo_jax.config import METHOD_DEFAULTS, METHODS, TrainConfig
     from agpo_jax.presets import PRESETS
-    assert set(PRESETS) >= set(envs.names()) - {"probe_constant", "probe_target"}
+    assert set(PRESETS) >= set(fig5.TASKS) | {"maze", "cartpole_swingup"}
     for task, values in PRESETS.items():
         for method in METHODS:
             config = TrainConfig(**{**values, **METHOD_DEFAULTS.get(method, {}), "env": task,

@@ -138,8 +138,11 @@ def test_unwritable_out_and_bad_saved_config(tmp_path, capsys):
 
 
 def test_resume_flags_that_differ_are_refused(tmp_path, capsys):
-    out = str(tmp_path / "run")
-    cli.run(TINY + ["--out", out, "--seeds", "2", "--stop-after", "1"])
+    out = tmp_path / "run"
+    out.mkdir()
+    config = cli.resolve_config(cli.build_parser().parse_args(TINY))[0]
+    (out / "config.json").write_text(json.dumps(dict(config.to_dict(), _seeds=2)))
+    out = str(out)
     fails_with(["--out", out, "--resume", "--seeds", "1"], "({'seeds': 1})", capsys)
     fails_with(["--out", out, "--resume", "--num-envs", "16"], "'num_envs': 16", capsys)
 
@@ -294,10 +297,11 @@ def _rows(out):
 # ---- every kind of task through the CLI ----
 
 @pytest.mark.slow
-@pytest.mark.parametrize("task, method", [("brax:ant", "ppo"), ("cartpole_swingup_sparse", "agpo")])
-def test_mjx_tasks_train_checkpoint_and_resume(task, method, tmp_path):
-    """A Brax env by name and a Playground task. MJX states hold zero-size arrays, which
-    orbax will not write on their own."""
+@pytest.mark.parametrize("task", ["brax:ant", "playground:AcrobotSwingup"])
+def test_mjx_tasks_train_checkpoint_and_resume(task, tmp_path):
+    """A Brax and a Playground env, by name. MJX states hold zero-size arrays, which orbax
+    will not write on their own. (The registered tasks take the same two classes.)"""
+    method = "ppo"  # no demos ship for these
     out = str(tmp_path / "run")
     argv = ["--env", task, "--method", method, "--num-envs", "8", "--batch-size", "8",
             "--num-minibatches", "2", "--unroll-length", "4", "--update-epochs", "1",
@@ -354,13 +358,7 @@ def test_a_demo_mix_must_name_every_source(tmp_path, capsys):
                "demo mix names 3 sources but the pool has 4: give a count for every source", capsys)
 
 
-def test_brax_and_playground_envs_by_name(capsys, tmp_path):
-    env = envs.make("playground:AcrobotSwingup")
-    state = jax.jit(env.reset)(jax.random.PRNGKey(0))
-    step = jax.jit(env.step)
-    for _ in range(3):
-        state = step(state, jnp.zeros(env.action_size))
-    assert state.obs.shape == (env.observation_size,) and np.isfinite(state.obs).all()
+def test_unknown_brax_and_playground_names_are_one_line(capsys, tmp_path):
     fails_with(["--env", "brax:nope", "--method", "ppo"], "brax has no env 'nope'; it has: ant,",
                capsys)
     fails_with(["--env", "playground:Nope", "--method", "ppo"],

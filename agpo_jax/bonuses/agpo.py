@@ -19,6 +19,24 @@ through the empirical CDF of its scores on the data it was fitted on (up to
 `CALIBRATION_ROWS` rows): A(x) = the fraction of fit rows scoring below x.
 Fit rows are then uniform on [0, 1] and points beyond them go to 1. The map is
 monotone, so rankings and AUC are unchanged; only the spread within [0, 1] is.
+
+Where this departs from the paper, each a config field (ablations and their numbers:
+experiments/results/agpo_ablations.md; the README lists the same):
+- `calibrate_scores=true` (ours). It makes 1 - A_d exactly 0 for most off-demo pairs and
+  saturates A_q. Measured against raw scores, 5 seeds: on the maze at 20M steps 0 of 5
+  seeds reach the goal with it, 5 of 5 without; on cartpole_swingup_sparse (20M, the old
+  DM Control preset, iforest) 0.0 +- 0.0 with it, 17.4 +- 8.2 without. Still the default
+  until the rule of the ablations has both choosing tasks at the new presets.
+- Standardised inputs (ours): needed by the one-class SVM's kernel.
+- D_q is a ring of the latest `buffer_size` next-states, `buffer_insert` per update; the
+  paper's D_q holds every visited state (`quality_buffer=reservoir` keeps a uniform sample).
+- The warm-up rows stay in D_q; Algorithm 1, line 7 empties it (`keep_warmup_rows=false`).
+- A_q is refitted every `refit_every` updates; `refit_every_steps` counts env steps, which
+  matters where one update is 983,040 steps.
+- A_d reads the standardised (s, a), in which |a| dominates (`demo_action_weight`,
+  `demo_inputs=state` are the alternatives).
+- PPO normalises advantages per minibatch, so with a zero reward the update barely depends
+  on beta (`normalize_advantages=false` is the alternative).
 """
 
 from __future__ import annotations
