@@ -25,6 +25,11 @@ class TrainResult(NamedTuple):
     state: Any                     # the final TrainState, leaves [seeds, ...]
 
 
+def _fail(message: str):
+    """The CLI's checks report through a callback; from Python they raise."""
+    raise ValueError(message)
+
+
 def _policy_of(trainer, config, state, seed: int) -> Callable:
     import jax
 
@@ -50,9 +55,8 @@ def train(config, progress_fn: Optional[Callable[[int, Dict[str, Any]], None]] =
                               shard="env", tensorboard=False, no_plot=True, quiet=True,
                               checkpoint_every=1, no_checkpoint=False, stop_after=None,
                               eval_batch=eval_batch)
-    fail = lambda message: (_ for _ in ()).throw(ValueError(message))
-    group = cli._check_batching(args, config, None, fail)
-    cli._prepare_out(out, args, fail)
+    group = cli._check_batching(args, config, None, _fail)
+    cli._prepare_out(out, args, _fail)
     with cli._Interrupts() as interrupts:
         result = cli._train(args, config, group, interrupts, on_eval=progress_fn)
     policy = _policy_of(result["trainer"], config, result["state"], 0)

@@ -30,7 +30,7 @@ def rollout(env_name: str, policy, episodes: int, key, episode_length: Optional[
 
     env = envs.make(env_name)
     length = episode_length or env.episode_length
-    batched = envs.VmapWrapper(envs.EpisodeWrapper(envs.FiniteGuard(env), length))
+    batched = envs.wrap_eval(env, length)
 
     @jax.jit
     def run(key):

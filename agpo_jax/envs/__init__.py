@@ -15,7 +15,8 @@ from __future__ import annotations
 from typing import Callable, Dict
 
 from agpo_jax.envs.base import Env, State
-from agpo_jax.envs.wrappers import AutoResetWrapper, EpisodeWrapper, FiniteGuard, VmapWrapper, wrap
+from agpo_jax.envs.wrappers import (AutoResetWrapper, EpisodeWrapper, FiniteGuard, VmapWrapper,
+                                    wrap, wrap_eval)
 
 _REGISTRY: Dict[str, Callable[..., Env]] = {}
 
@@ -131,4 +132,4 @@ BRAX_TASKS = ("halfcheetah", "hopper", "reacher", "swimmer", "walker2d", "halfch
 MJX_TASKS = BRAX_TASKS + ("cartpole_swingup", "cartpole_swingup_sparse", "finger_spin")
 
 __all__ = ["BRAX_TASKS", "AutoResetWrapper", "Env", "EnvError", "EpisodeWrapper", "FiniteGuard", "MJX_TASKS", "State", "VmapWrapper",
-           "check_name", "make", "names", "register", "wrap"]
+           "check_name", "make", "names", "register", "wrap", "wrap_eval"]

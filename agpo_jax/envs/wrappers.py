@@ -125,6 +125,12 @@ class AutoResetWrapper(Wrapper):
                              obs=pick(first_obs, state.obs), info=info)
 
 
+def wrap_eval(env: Env, episode_length: int | None = None) -> Env:
+    """The evaluation stack: FiniteGuard -> EpisodeWrapper -> VmapWrapper, no auto-reset
+    (an eval runs each env's one episode and masks the steps after it ends)."""
+    return VmapWrapper(EpisodeWrapper(FiniteGuard(env), episode_length or env.episode_length))
+
+
 def wrap(env: Env, episode_length: int | None = None) -> Env:
     """The training stack: FiniteGuard -> EpisodeWrapper -> VmapWrapper -> AutoResetWrapper."""
     env = EpisodeWrapper(FiniteGuard(env), episode_length or env.episode_length)

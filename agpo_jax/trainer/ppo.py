@@ -30,7 +30,7 @@ from flax import struct
 
 from agpo_jax.bonuses.base import Bonus, BonusBatch, zero_bonus
 from agpo_jax.config import HParams, TrainConfig
-from agpo_jax.envs import Env, EpisodeWrapper, FiniteGuard, VmapWrapper, wrap
+from agpo_jax.envs import Env, wrap, wrap_eval
 from agpo_jax.trainer import guard, losses, networks, normalizer
 from agpo_jax.trainer.gae import ESTIMATORS, two_head_advantages
 
@@ -126,7 +126,7 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
     bonus = bonus or zero_bonus()
     episode_length = config.episode_length or env.episode_length
     train_env = wrap(env, episode_length)
-    eval_env = VmapWrapper(EpisodeWrapper(FiniteGuard(env), episode_length))
+    eval_env = wrap_eval(env, episode_length)
     obs_size, action_size = env.observation_size, env.action_size
     policy_net = networks.make_policy_network(obs_size, action_size, config.policy_hidden,
                                              config.policy_init_scale)
