@@ -75,7 +75,12 @@ _PLAYGROUND_DMC = dict(
 )
 PRESETS["cartpole_swingup"] = dict(_PLAYGROUND_DMC)
 PRESETS["cartpole_swingup_sparse"] = dict(_PLAYGROUND_DMC)
-PRESETS["finger_spin"] = dict(_PLAYGROUND_DMC, discounting=0.95)
+# Finger spin with 16x more updates in the budget (batch 256, 8 minibatches: 61,440 env steps
+# per update instead of 983,040), chosen by the rule in experiments/preset_sweep.py from four
+# candidates: PPO, 5 seeds, 20M steps, final eval 656 +- 46 against 470 +- 61 for Playground's
+# settings (experiments/results/presets.md). Cartpole's choice under the same rule is
+# Playground's settings unchanged.
+PRESETS["finger_spin"] = dict(_PLAYGROUND_DMC, discounting=0.95, batch_size=256, num_minibatches=8)
 
 
 def preset(env: str) -> Dict[str, Any]:

@@ -158,6 +158,50 @@ def report():
     return "\n".join(lines)
 
 
+def readings() -> list:
+    """One sentence per swept task: the chosen candidate against each other, in s.e."""
+    import math
+    out = []
+    for task in FAMILY:
+        records = load(task)
+        if len(records) < 2:
+            continue
+        best = choose(records)
+        parts = []
+        for c, r in records.items():
+            if c == best:
+                continue
+            se = math.hypot(r["final_std"], records[best]["final_std"]) / math.sqrt(r["seeds"])
+            parts.append(f"{c} {r['final_mean'] - records[best]['final_mean']:+.1f} "
+                         f"({(r['final_mean'] - records[best]['final_mean']) / se:+.1f} s.e.)")
+        out.append(f"{task}: {best} is shipped; against it " + ", ".join(parts) + ".")
+    return out
+
+
+def markdown(entries: dict) -> str:
+    """presets.md: the rule, every recorded cell, the choices and the tasks not swept yet."""
+    rule = __doc__.split("The rule that picks a task's preset is fixed here, before the cells run (`choose`):\n")[1]
+    lines = ["# PPO presets at the paper's budget", "",
+             "Written by `python experiments/preset_sweep.py --write` from the cell records in",
+             "`experiments/results/presets/sweep/<candidate>/<task>__ppo.json` (each holds its",
+             "command, commit, card, date and full config). Every cell: PPO, 5 seeds, 20M env",
+             "steps, the final deterministic eval as mean ± std over seeds. GPU-minutes are each",
+             "cell's wall time while the candidates of a task shared one card.", "",
+             "The rule, fixed before the cells ran:", "", rule.strip(), "", report(), "",
+             "| task | shipped candidate | steps/update | final return (5 seeds) |",
+             "|---|---|---:|---:|"]
+    for task, e in entries.items():
+        lines.append(f"| {task} | {e['candidate']} | {e['steps_per_update']:,} | "
+                     f"{e['return_mean']:.1f} ± {e['return_std']:.1f} |")
+    lines += ["", "Reading (s.e.: standard error of a difference of two 5-seed means):", ""]
+    lines += [f"- {line}" for line in readings()]
+    left = [t for t in list(FAMILY) + list(DENSE_OF) if t not in entries]
+    if left:
+        lines += ["", "Not swept yet, so shipped with the settings their comments in",
+                  f"`agpo_jax/presets.py` cite: {', '.join(left)}."]
+    return "\n".join(lines) + "\n"
+
+
 def chosen_records() -> dict:
     """{task: (candidate, record)} of the chosen candidate of every task with recorded cells;
     a sparse task's own cell at its dense task's choice, where recorded."""
@@ -195,6 +239,10 @@ def write(results_dir: str) -> list:
     if entries:
         path = os.path.join(results_dir, "presets.json")
         write_json(path, entries)
+        written.append(path)
+        path = os.path.join(results_dir, "presets.md")
+        with open(path, "w") as f:
+            f.write(markdown(entries))
         written.append(path)
     for task in FAMILY:
         records = load(task)

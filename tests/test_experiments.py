@@ -428,3 +428,23 @@ def test_every_preset_validates_for_every_method():
             config = TrainConfig(**{**values, **METHOD_DEFAULTS.get(method, {}), "env": task,
                                     "method": method})
             assert config.total_steps // config.steps_per_update >= config.num_evals, task
+
+
+def test_shipped_presets_are_the_sweeps_recorded_choices():
+    # presets.json names, per swept task, the candidate the rule chose; the preset that
+    # agpo_jax ships must train with that cell's recorded settings.
+    import preset_sweep
+    from agpo_jax.config import TrainConfig
+    from agpo_jax.presets import preset
+    with open(os.path.join(preset_sweep.ROOT, "experiments", "results", "presets.json")) as f:
+        entries = json.load(f)
+    assert {"cartpole_swingup", "finger_spin"} <= set(entries)
+    for task, (candidate, rec) in preset_sweep.chosen_records().items():
+        assert entries[task]["candidate"] == candidate, task
+        family = preset_sweep.FAMILY[preset_sweep.DENSE_OF.get(task, task)]
+        keys = set().union(*family.values()) | {"batch_size", "num_minibatches", "unroll_length"}
+        shipped = TrainConfig(**{**preset(task), "env": task})
+        for key in sorted(keys):
+            value = getattr(shipped, key)
+            recorded = rec["config"][key]
+            assert (list(value) if isinstance(value, tuple) else value) == recorded, (task, key)
