@@ -47,7 +47,7 @@ def test_agpo_bonus_moves_to_the_demos_the_policy_has_not_followed(detector):
 
     best_after_weaker, weaker_after_weaker = mean_bonus_after_visiting(~best)
     best_after_best, weaker_after_best = mean_bonus_after_visiting(best)
-    # experiments/results/maze_bonus/by_source.py, 4 keys per detector: ratios 1.56-1.98 for
+    # experiments/analysis/by_source.py, 4 keys per detector: ratios 1.56-1.98 for
     # Source 1, 1.31-2.32 for the rest.
     assert best_after_weaker > 1.2 * best_after_best, (best_after_weaker, best_after_best)
     assert weaker_after_best > 1.2 * weaker_after_weaker, (weaker_after_best, weaker_after_weaker)

@@ -2,8 +2,8 @@
 each final policy's deterministic actions from the start (300 steps) and prints, per seed,
 the last eval's task return and the route progress: the furthest point along Source 1's
 waypoint route (agpo_jax.envs.maze.ROUTES) that the rollout comes closest to.
-Run from the repository root: python experiments/results/maze_bonus/seeds_and_route_progress.py agpo,pofd,ppo 5
-(FIELD=VALUE arguments after SEEDS override preset fields; none were given for the .txt beside it.)
+Run from the repository root: python experiments/analysis/seeds_and_route_progress.py agpo,pofd,ppo 5
+(FIELD=VALUE arguments after SEEDS override preset fields; none were given for experiments/results/maze_bonus/seeds_and_route_progress.txt.)
 """
 import json, sys, time
 import jax, jax.numpy as jnp, numpy as np

@@ -3,7 +3,8 @@
 "Under the bar" is below the u_maze bar and above the route's first turn (y = 20,
 so off the route's lower leg), with x short of the bar's right end. Observations
 are positions scaled by 1/SIZE.
-Run from the repository root: python experiments/results/maze_bonus/dead_end_share.py
+Run from the repository root: python experiments/analysis/dead_end_share.py
+Its output is experiments/results/maze_bonus/dead_end_share.txt.
 """
 import numpy as np
 

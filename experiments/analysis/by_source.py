@@ -3,7 +3,8 @@
 For each detector and 4 keys: the mean of 1 - A_d(s, a) over each source's pairs, then
 the mean of B = A_q(s') (1 - A_d(s, a)) over Source 1's pairs and over the others',
 with A_q fitted on the next-states of Sources 2-4 and, apart, on Source 1's.
-Run from the repository root: python experiments/results/maze_bonus/by_source.py
+Run from the repository root: python experiments/analysis/by_source.py
+Its output is experiments/results/maze_bonus/by_source.txt.
 """
 import jax
 import jax.numpy as jnp
