@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: train test test-gpu bench clean
+.PHONY: train test test-gpu video-deps bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV) || python3 -m venv $(VENV)
@@ -33,6 +33,13 @@ test: $(STAMP)
 
 test-gpu: $(STAMP)
 	$(BIN)/python -m pytest -q -m gpu
+
+# Videos (python -m agpo_jax.play RUN --video out.mp4): MuJoCo's renderer needs an OpenGL
+# context (EGL where the machine has it, else OSMesa: MUJOCO_GL=osmesa) and mp4 needs ffmpeg.
+# Debian's packages; .gif and Brax's .html viewer need neither ffmpeg nor this target.
+video-deps:
+	(apt-get update -q && apt-get install -y -q libosmesa6 libegl1 ffmpeg) || \
+	  (sudo apt-get update -q && sudo apt-get install -y -q libosmesa6 libegl1 ffmpeg)
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -33,7 +33,7 @@ def _fail(message: str):
 def _policy_of(trainer, config, state, seed: int) -> Callable:
     import jax
 
-    from agpo_jax.trainer import make_policy_fn
+    from agpo_jax.nn import make_policy_fn
 
     pick = lambda tree: jax.tree.map(lambda x: x[seed], tree)
     return make_policy_fn(trainer.policy_apply, config.normalize_observations)(
@@ -63,8 +63,9 @@ def train(config, progress_fn: Optional[Callable[[int, Dict[str, Any]], None]] =
     return TrainResult(result["rows"], policy, out, result["state"])
 
 
-def load_policy(run_dir: str, seed: int = 0) -> Callable:
-    """The deterministic policy of seed `seed` in the run's latest checkpoint, jittable."""
+def load_policy(run_dir: str, seed: int = 0, step: Optional[int] = None) -> Callable:
+    """The deterministic policy of seed `seed` in the run's latest checkpoint (or the one
+    saved after eval `step`; a run keeps its last two), jittable."""
     import jax
 
     from agpo_jax import checkpoint
@@ -76,9 +77,13 @@ def load_policy(run_dir: str, seed: int = 0) -> Callable:
     seeds = saved.pop("_seeds", 1)
     if not 0 <= seed < seeds:
         raise ValueError(f"{run_dir} has seeds 0..{seeds - 1}, not {seed}")
+    ckpt_dir = os.path.join(run_dir, "checkpoints")
+    kept = checkpoint.all_steps(ckpt_dir)
+    if step is not None and step not in kept:
+        raise ValueError(f"{run_dir} keeps the checkpoints of evals {kept or 'none'}, not {step}")
     config = TrainConfig.from_dict(saved)
     trainer = build(config)
     keys = jax.random.split(jax.random.PRNGKey(config.seed), seeds)
     template = jax.eval_shape(jax.vmap(trainer.init, in_axes=(0, None)), keys, config.hparams())
-    state, _ = checkpoint.restore(os.path.join(run_dir, "checkpoints"), template)
+    state, _ = checkpoint.restore(ckpt_dir, template, step=step)
     return _policy_of(trainer, config, state, seed)

@@ -89,6 +89,11 @@ def build_parser() -> argparse.ArgumentParser:
                           "sequential eval steps: faster on a GPU; the bar, the CSV and the "
                           "checkpoints move N evals at a time, and the N rows share the batch's "
                           "wall time). 0: config.eval_batch. N must divide num_evals")
+    run.add_argument("--video-every", type=int, default=None, metavar="N",
+                     help="MuJoCo tasks: render one episode of seed 0's policy after every N-th "
+                          "eval and the last into OUT/videos/ (0: after the last only); off by default")
+    run.add_argument("--video-format", default="mp4", choices=("mp4", "gif", "html"),
+                     help="for --video-every: mp4 (needs ffmpeg), gif, or Brax's html viewer")
     fields = parser.add_argument_group("config fields (defaults before the task's preset)")
     for field in dataclasses.fields(TrainConfig):
         flags = ["--" + field.name.replace("_", "-")]
@@ -254,6 +259,34 @@ def _load_saved_config(out: str, given: Dict[str, Any], seeds: Optional[int], fa
     return config, saved_seeds
 
 
+def _check_video(args, config, fail) -> None:
+    if getattr(args, "video_every", None) is None:
+        return
+    if args.video_every < 0:
+        fail(f"--video-every {args.video_every}: give 0 (the last eval only) or more")
+    from agpo_jax import video
+    try:
+        video.check(os.path.join(args.out, "videos", f"eval.{args.video_format}"), config.env)
+    except video.VideoError as error:
+        fail(str(error).replace("--video ", "--video-format ", 1))
+
+
+def _video_due(args, done: int, num_evals: int) -> bool:
+    every = getattr(args, "video_every", None)
+    return every is not None and (done == num_evals or (every > 0 and done % every == 0))
+
+
+def _write_video(args, env, snapshot, number: int, recorder) -> str:
+    """One episode of seed 0's policy at eval `number`, as OUT/videos/eval_NNN.FORMAT."""
+    import jax
+
+    from agpo_jax import video
+    params = jax.tree.map(lambda x: x[0], (snapshot.policy_params, snapshot.obs_stats))
+    episode = recorder(params, jax.random.PRNGKey(number))
+    path = os.path.join(args.out, "videos", f"eval_{number:03d}.{args.video_format}")
+    return video.write(path, env, episode)
+
+
 def _prepare_out(out: str, args, fail) -> None:
     """Refuses to write over another run, and an --out that cannot be written."""
     held = [n for n in ("config.json", "metrics.csv") if os.path.exists(os.path.join(out, n))]
@@ -345,6 +378,7 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
     args.seeds = args.seeds or 1
     evals_saved = checkpoint.latest_step(ckpt_dir) if args.resume else None
     group = _check_batching(args, config, evals_saved, parser.error)
+    _check_video(args, config, parser.error)
     _prepare_out(out, args, parser.error)
     if args.resume and evals_saved is None:
         print(f"--resume: {ckpt_dir} holds no checkpoint; starting the run from the beginning",
@@ -368,15 +402,23 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
             raise RunStopped(f"interrupted {where}; continue with: {resume_command(out)}", 130) from None
 
 
+def _recorder(env, trainer, config):
+    from agpo_jax import video
+    from agpo_jax.nn import make_policy_fn
+
+    make_policy = make_policy_fn(trainer.policy_apply, config.normalize_observations)
+    return video.recorder(env, lambda p, obs: make_policy(*p)(obs), trainer.episode_length)
+
+
 def _train(args, config, group: int, interrupts: _Interrupts, on_eval=None) -> Dict[str, Any]:
-    """Builds, restores (before compiling), compiles, then runs the chunks and saves.
+    """Builds, restores (before compiling), compiles, then runs agpo_jax.loop and saves.
     `on_eval(step, metrics)` gets each eval's metrics, leaves [seeds]."""
     import jax
+    from tqdm import tqdm
 
-    from agpo_jax import checkpoint, envs, parallel
+    from agpo_jax import checkpoint, envs, loop, parallel
     from agpo_jax.demos import resolve_demos
     from agpo_jax.methods import build
-    from agpo_jax.trainer import guard
 
     out, ckpt_dir = args.out, os.path.join(args.out, "checkpoints")
     env = envs.make(config.env, **config.env_overrides())
@@ -387,72 +429,53 @@ def _train(args, config, group: int, interrupts: _Interrupts, on_eval=None) -> D
     os.replace(saved_config + ".tmp", saved_config)
 
     trainer = build(config, env=env, demos=demos)
-    hparams = config.hparams()
     keys = jax.random.split(jax.random.PRNGKey(config.seed), args.seeds)
-    init = jax.vmap(trainer.init, in_axes=(0, None))
-    restored, rows, done_chunks, train_time = None, [], 0, 0.0
-    if args.resume and checkpoint.latest_step(ckpt_dir) is not None:
-        template = jax.eval_shape(init, keys, hparams)
-        report = lambda message: print(message, file=sys.stderr)
-        try:
-            restored, meta = checkpoint.restore(ckpt_dir, template, report=report)
-        except checkpoint.CheckpointError as error:
-            raise RunStopped(str(error)) from None
-        rows, done_chunks, train_time = meta["rows"], meta["chunks"], meta["train_time"]
-    # One call runs `group` chunks and their evals (trainer.chunks).
-    chunk = jax.jit(jax.vmap(functools.partial(trainer.chunks, batch=group), in_axes=(0, None)),
-                    donate_argnums=0)
     mesh = parallel.make_mesh(args.devices)
-    place = lambda s: parallel.place_state(s, mesh, args.shard)
-    hparams = parallel.replicate(hparams, mesh)
-    t0 = time.time()
-    state = place(restored if restored is not None else jax.jit(init)(keys, hparams))
-    compiled = chunk.lower(state, hparams).compile()
-    jax.block_until_ready(state)
-    compile_time = time.time() - t0
-    if restored is not None:
-        print(f"resumed {out} at eval {done_chunks}/{config.num_evals} ({rows[-1]['step']:,} steps)")
+    saver = loop.Checkpointer(ckpt_dir, every=args.checkpoint_every, save_fn=interrupts.save)
+    try:
+        program = loop.start(trainer, keys, parallel.replicate(config.hparams(), mesh),
+                             eval_batch=group, checkpointer=saver, resume=args.resume,
+                             place=lambda s: parallel.place_state(s, mesh, args.shard),
+                             report=lambda message: print(message, file=sys.stderr))
+    except checkpoint.CheckpointError as error:
+        raise RunStopped(str(error)) from None
+    rows = program.meta.get("rows", [])
+    if program.done:
+        print(f"resumed {out} at eval {program.done}/{config.num_evals} ({rows[-1]['step']:,} steps)")
     log = RunLog(out, args.seeds, rows, args.tensorboard)
     print(f"{config.method} on {config.env}: {args.seeds} seed(s), {config.num_evals} evals x "
-          f"{config.steps_per_eval:,} steps; compile {compile_time:.1f}s")
-
-    from tqdm import tqdm
-    bar = tqdm(total=config.num_evals, initial=done_chunks, disable=args.quiet, unit="eval",
+          f"{config.steps_per_eval:,} steps; compile {program.compile_s:.1f}s")
+    bar = tqdm(total=config.num_evals, initial=program.done, disable=args.quiet, unit="eval",
                dynamic_ncols=True)
-    last = config.num_evals if args.stop_after is None else min(config.num_evals,
-                                                                    done_chunks + args.stop_after)
-    every = max(args.checkpoint_every, 1)
-    for index in range(done_chunks, last, group):
-        t = time.time()
-        state, metrics = compiled(state, hparams)
-        metrics = jax.device_get(metrics)
-        elapsed = time.time() - t
-        problem = guard.host_message(metrics)
-        if problem:
-            bar.close()
-            kept = checkpoint.latest_step(ckpt_dir)
-            evals = f"eval {index + 1}" + (f"-{index + group}" if group > 1 else "")
-            raise RunStopped(f"{problem} (during {evals}); "
-                             + (f"checkpoint {kept} is kept" if kept else "no checkpoint was saved"))
-        train_time += elapsed
-        for i in range(group):  # trainer.chunks' leaves are [seeds, group, ...]
-            row = log.add({k: v[:, i] for k, v in metrics.items()}, train_time)
-            if on_eval is not None:
-                on_eval(row["step"], {k: v[:, i] for k, v in metrics.items()})
-        sps = args.seeds * config.steps_per_eval * group / max(elapsed, 1e-9)
+    recorder = None  # compiled at the first video
+
+    def each_eval(evaluation: loop.Eval) -> None:
+        nonlocal recorder
+        row = log.add(evaluation.metrics, evaluation.train_s)
+        if on_eval is not None:
+            on_eval(row["step"], evaluation.metrics)
+        if _video_due(args, evaluation.number, config.num_evals):
+            recorder = recorder or _recorder(env, trainer, config)
+            path = _write_video(args, env, evaluation.snapshot, evaluation.number, recorder)
+            bar.write(f"video: {path}")
+        sps = args.seeds * config.steps_per_eval * evaluation.number / max(evaluation.train_s, 1e-9)
         bar.set_postfix_str(f"{sps:,.0f} steps/s, eval {row['task_return_mean']:.2f}")
-        bar.update(group)
-        done = index + group
-        if args.no_checkpoint or (done // every == index // every and done != last):
-            continue  # no multiple of --checkpoint-every was passed, and this is not the last
-        interrupts.save(checkpoint.save, ckpt_dir, done, state,
-                        {"rows": log.rows, "chunks": done, "train_time": train_time,
-                         "config": config.to_dict(), "seeds": args.seeds})
+        bar.update(1)
+
+    to_save = lambda: ({"rows": log.rows, "config": config.to_dict(), "seeds": args.seeds}, None)
+    try:
+        ran = loop.run(program, on_eval=each_eval, checkpointer=None if args.no_checkpoint else saver,
+                       to_save=to_save, stop_after=args.stop_after)
+    except loop.Diverged as error:
+        bar.close()
+        raise RunStopped(f"{error}; " + (f"checkpoint {error.kept} is kept" if error.kept
+                                         else "no checkpoint was saved")) from None
+    state, train_time, compile_time = ran.state, ran.train_s, program.compile_s
     bar.close()
     result = {"config": config, "rows": log.rows, "compile_time": compile_time,
               "train_time": train_time, "state": state, "trainer": trainer}
-    if last < config.num_evals:
-        print(f"stopped after eval {last}/{config.num_evals}; continue with: {resume_command(out)}")
+    if not ran.complete:
+        print(f"stopped after eval {ran.done}/{config.num_evals}; continue with: {resume_command(out)}")
         return result
     total_steps = args.seeds * config.num_evals * config.steps_per_eval
     print(f"compile {compile_time:.1f}s, train {train_time:.1f}s "

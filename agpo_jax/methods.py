@@ -14,7 +14,7 @@ from agpo_jax.config import TrainConfig
 from agpo_jax.demos import Demos, resolve_demos
 from agpo_jax.trainer import Trainer, make_train
 from agpo_jax.trainer.bc import make_bc_init
-from agpo_jax.trainer.networks import make_policy_network
+from agpo_jax.nn.networks import make_policy_network
 
 
 def method_fields(label: str) -> dict:

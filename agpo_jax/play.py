@@ -3,11 +3,13 @@
     python -m agpo_jax.play runs/maze_agpo_X                       # return ± std, 10 episodes
     python -m agpo_jax.play runs/maze_agpo_X --episodes 50 --seed 1
     python -m agpo_jax.play runs/maze_agpo_X --picture maze.png     # the maze: paths drawn
+    python -m agpo_jax.play runs/halfcheetah_agpo_X --video run.mp4  # MuJoCo tasks (.mp4 .gif .html)
 
 It loads the run's latest checkpoint (agpo_jax.load_policy), runs `--episodes`
 episodes of the policy's mean action on fresh envs in one jitted scan, and prints the
 task return's mean and std. On the maze `--picture` draws each episode's path over the
-walls, the start and the goal.
+walls, the start and the goal. On the MuJoCo tasks `--video` renders the first episode
+(agpo_jax.video: MuJoCo's renderer, or Brax's HTML viewer for .html).
 """
 
 from __future__ import annotations
@@ -88,8 +90,15 @@ def main(argv=None) -> None:
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0, help="the eval episodes' key")
     parser.add_argument("--policy-seed", type=int, default=0, help="which of the run's seeds")
+    parser.add_argument("--step", type=int, default=None, metavar="N",
+                        help="the checkpoint saved after eval N (default: the latest; a run "
+                             "keeps its last two)")
     parser.add_argument("--picture", default=None, metavar="FILE.png",
                         help="the maze only: draw the episodes' paths")
+    parser.add_argument("--video", default=None, metavar="FILE",
+                        help="MuJoCo tasks: one episode as .mp4, .gif or .html (Brax's viewer)")
+    parser.add_argument("--camera", default=None,
+                        help="the model's camera for --video (default: 'track' where it has one)")
     args = parser.parse_args(argv)
     config_path = os.path.join(args.run_dir, "config.json")
     if not os.path.exists(config_path):
@@ -101,12 +110,18 @@ def main(argv=None) -> None:
     env_name, episode_length = saved["env"], saved.get("episode_length") or None
     if args.picture and not env_name.startswith("maze"):
         parser.exit(2, f"{parser.prog}: error: --picture draws maze runs; {env_name} is not one\n")
+    if args.video:
+        from agpo_jax import video
+        try:
+            video.check(args.video, env_name)
+        except video.VideoError as error:
+            parser.exit(2, f"{parser.prog}: error: {error}\n")
     import jax
 
     from agpo_jax.api import load_policy
     from agpo_jax.checkpoint import CheckpointError
     try:
-        policy = load_policy(args.run_dir, seed=args.policy_seed)
+        policy = load_policy(args.run_dir, seed=args.policy_seed, step=args.step)
     except (CheckpointError, ValueError) as error:
         parser.exit(2, f"{parser.prog}: error: {error}\n")
     returns, observations, alive = rollout(env_name, policy, args.episodes,
@@ -115,6 +130,21 @@ def main(argv=None) -> None:
           f"episodes (seed {args.policy_seed}'s policy, deterministic)")
     if args.picture:
         print(f"paths: {draw_maze(args.picture, env_name, observations, alive, returns)}")
+    if args.video:
+        print(f"video: {_video(args, env_name, policy, episode_length)}")
+
+
+def _video(args, env_name: str, policy, episode_length) -> str:
+    import jax
+
+    from agpo_jax import envs, video
+
+    env = envs.make(env_name)
+    try:
+        episode = video.record(env, policy, jax.random.PRNGKey(args.seed), episode_length)
+        return video.write(args.video, env, episode, camera=args.camera)
+    except video.VideoError as error:
+        sys.exit(f"python -m agpo_jax.play: error: {error}")
 
 
 if __name__ == "__main__":

@@ -191,8 +191,8 @@ def row_pieces(env_name, steps, tiny, method, detector="iforest", changes=()):
     every = config.refit_every
     refit = state.replace(update_step=jnp.asarray(every - 1, jnp.int32))
     insert = state.replace(update_step=jnp.asarray(0, jnp.int32))
-    seconds["bonus_update"] = ((every - 1) * _best_time(lambda: pieces["bonus_update"](insert, data))
-                               + _best_time(lambda: pieces["bonus_update"](refit, data))) / every
+    seconds["bonus_update"] = ((every - 1) * _best_time(lambda: pieces["bonus_update"](insert, data, hparams))
+                               + _best_time(lambda: pieces["bonus_update"](refit, data, hparams))) / every
     seconds["evaluate"] = _time_once(pieces["evaluate"], state) / config.updates_per_eval  # one eval per chunk
     total = sum(seconds.values())
     return {"steps_per_s": config.steps_per_update / total, "compile_s": None,

@@ -1,10 +1,10 @@
-"""The paper's Fig. 5 grid, one (task, method) cell per call, resumable across sessions.
+"""The paper's Fig. 5 grid, one (task, method) cell per call, resumable.
 
 Each call runs one cell: `--seeds` seeds (default 5) vmapped in one program, for the
 paper's budget (20M env steps; 10M for reacher), with the task's preset. It writes
 `experiments/results/fig5/<task>__<method>.json`: the learning curve per seed, the
 device, the GPU-minutes, the command and the commit. A cell already recorded is
-skipped, so the grid fills over many sessions.
+skipped, so the grid fills over many calls.
 
     python experiments/fig5.py --task halfcheetah --method agpo-iforest
     python experiments/fig5.py --list                       # what is done, what is left
@@ -12,14 +12,12 @@ skipped, so the grid fills over many sessions.
     python experiments/fig5.py --plot    # PNGs, mean ± std over seeds: fig5/<task>.png (curves),
                                          # table3/<task>.png (Fig. 7), beta/<task>__<method>.png
 
-A cell too long for one device call (10 minutes) runs in several: with `--time-budget`
-it stops before an eval that would not fit, keeping its progress (the train state
-without the env states, experiments/progress.py) in `--progress DIR`, and the same
-command resumes from there. On the device, point `--progress` under $OUT and carry the
-folder back into the next call:
+A cell longer than a job's time limit runs as several jobs: with `--time-budget` it
+stops before a call of evals that would not fit, keeping its progress (an orbax
+checkpoint of the train state without the env states, agpo_jax/loop.py) in
+`--progress DIR` (default .carry/fig5/...), and the same command resumes from there:
 
-    cp -r .carry/fig5/cell $OUT/cell 2>/dev/null; python experiments/fig5.py --task halfcheetah \
-        --method ppo --time-budget 540 --progress $OUT/cell     # then copy $OUT/cell to .carry/fig5/
+    python experiments/fig5.py --task halfcheetah --method ppo --time-budget 540 --progress DIR
 
 The same harness runs the robustness study and the beta sweep, each in its own folder:
 
@@ -32,6 +30,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
+import functools
 import json
 import os
 import shutil
@@ -63,7 +62,7 @@ def paper_steps(task: str) -> int:
 
 
 def progress_folder(path: str) -> str:
-    """Where a cell's unfinished run is kept between device calls (git-ignored, carried)."""
+    """Where a cell's unfinished run is kept between calls (git-ignored)."""
     name = os.path.splitext(os.path.basename(path))[0]
     return os.path.join(ROOT, ".carry", "fig5", os.path.basename(os.path.dirname(path)), name)
 
@@ -96,11 +95,10 @@ def programs(config, seeds, betas=None):
 
 
 def cell_memory(task, method, seeds, steps, overrides, betas=None):
-    """Device memory of the cell's chunk program (`advance`), from XLA's compiled memory
-    analysis, without running it: bytes of the arguments (the train state), the outputs
-    and the temporaries. A lower bound on a cell's process: on an H200, three cartpole cells
-    at 1.9 GiB each by this took 14.3 GB together in nvidia-smi (the CUDA contexts, the init
-    and eval programs and the allocator's slack come on top)."""
+    """Device memory of the cell's program (agpo_jax.loop's call of `chunks`), from XLA's
+    compiled memory analysis, without running it: bytes of the arguments (the train
+    state), the outputs and the temporaries. A lower bound on a cell's process (the CUDA
+    context, the init program and the allocator's slack come on top)."""
     import jax
 
     from agpo_jax.methods import build
@@ -109,91 +107,66 @@ def cell_memory(task, method, seeds, steps, overrides, betas=None):
     trainer = build(config)
     keys, hparams, in_axes = programs(config, seeds, betas)
     state = jax.eval_shape(jax.vmap(trainer.init, in_axes=in_axes), keys, hparams)
-    analysis = jax.jit(jax.vmap(trainer.advance, in_axes=in_axes)).lower(
-        state, hparams).compile().memory_analysis()
+    call = jax.vmap(functools.partial(trainer.chunks, batch=config.eval_batch), in_axes=in_axes)
+    analysis = jax.jit(call).lower(state, hparams).compile().memory_analysis()
     return dict(argument_bytes=int(analysis.argument_size_in_bytes),
                 output_bytes=int(analysis.output_size_in_bytes),
                 temp_bytes=int(analysis.temp_size_in_bytes))
 
 
 def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_budget=None,
-             progress_dir=None, t_start=None, eval_group=0):
+             progress_dir=None, t_start=None, eval_batch=0):
     """One vmapped program: `seeds` seeds, or with `betas`, every beta x `seeds` seeds.
 
-    It runs chunk by chunk (`config.updates_per_eval` updates) and evaluates the chunks'
-    policies `eval_group` at a time (0: config.eval_batch), with the keys and numbers that
-    evaluating each after its chunk would give. With `progress_dir`, it saves its progress
-    after every chunk (experiments/progress.py), the policies not yet evaluated included,
-    and resumes from it; with `time_budget` (seconds since `t_start`), it stops before a
-    chunk (and the batch of evals it would complete) that would not fit, and returns
-    None. The cell's record is written only when all evals are done."""
+    It runs agpo_jax.loop: `eval_batch` chunks (0: config.eval_batch) and their evals per
+    call. With `progress_dir` it checkpoints after every call (without the env states:
+    a resumed cell starts fresh episodes) and resumes from there; with `time_budget`
+    (seconds since `t_start`) it stops before a call that would not fit and returns None.
+    The cell's record is written only when all evals are done."""
     import jax
     import numpy as np
 
-    import progress
-    from agpo_jax.methods import build
+    from agpo_jax import loop
     from agpo_jax.cli import DIAGNOSTICS
-    from agpo_jax.trainer import guard
-    from eval_queue import EvalQueue, check_group
+    from agpo_jax.methods import build
 
-    t_start = time.time() if t_start is None else t_start
     config = cell_config(task, method, steps, overrides)
-    group = eval_group or config.eval_batch
-    check_group(group, config.num_evals)  # before any compile
+    batch = eval_batch or config.eval_batch
+    loop.check_batch(batch, config.num_evals)  # before any compile
     trainer = build(config)
     keys, hparams, in_axes = programs(config, seeds, betas)
-    t0 = time.time()
-    state = jax.jit(jax.vmap(trainer.init, in_axes=in_axes))(keys, hparams)
-    advance_fn = jax.vmap(trainer.advance, in_axes=in_axes)
-    advance = jax.jit(advance_fn).lower(state, hparams).compile()
-    queue = EvalQueue(trainer, advance_fn, state, hparams, group)
-    compile_s = time.time() - t0
-    meta = dict(rows=[], compile_s=0.0, train_s=0.0, eval_s=0.0, calls=0)
-    if progress.exists(progress_dir):
-        state, extras, meta = progress.load(progress_dir, state, queue.templates())
-        queue.restore(extras, meta)
-        print(f"resumed {progress_dir} at chunk {len(meta['rows']) + len(queue.pending)} of "
-              f"{config.num_evals} ({len(queue.pending)} not yet evaluated)")
-    meta["calls"] += 1
-    meta["compile_s"] += compile_s
-    last_chunk_s = 0.0
-    while len(meta["rows"]) + len(queue.pending) < config.num_evals:
-        done = len(meta["rows"]) + len(queue.pending)
-        flushes_next = queue.flushes_after_next(done)
-        if last_chunk_s and progress.out_of_time(t_start, queue.next_chunk_s(last_chunk_s, done),
-                                                 time_budget):
-            print(f"stopping after chunk {done} of {config.num_evals}: the time budget of "
-                  f"{time_budget:.0f} s is near; run the same command again (carrying "
-                  f"{progress_dir}) to go on")
-            return None
-        t = time.time()
-        state, metrics, snapshot = advance(state, hparams)
-        problem = guard.host_message(jax.device_get(metrics))
-        if problem:  # nothing of this chunk is kept
-            raise SystemExit(f"error: {problem} (chunk {done + 1})")
-        step = int(np.asarray(jax.device_get(metrics["env_steps"]))[0])
-        last_chunk_s = time.time() - t
-        meta["train_s"] += last_chunk_s
-        meta.setdefault("diagnostics", []).append(  # per chunk: [programs] each
-            {k: np.asarray(jax.device_get(metrics[k])).tolist() for k in DIAGNOSTICS if k in metrics})
-        queue.add(step, snapshot)
-        print(f"chunk {done + 1}/{config.num_evals}: step {step:,} ({last_chunk_s:.1f} s)",
+    saver = loop.Checkpointer(progress_dir, env_states=False, compact=True) if progress_dir else None
+    program = loop.start(trainer, keys, hparams, eval_batch=batch, in_axes=in_axes,
+                         checkpointer=saver)
+    cell = program.meta.get("cell", dict(rows=[], diagnostics=[], compile_s=0.0, calls=0))
+    cell["calls"] += 1
+    cell["compile_s"] += program.compile_s
+    if program.done:
+        print(f"resumed {progress_dir} at eval {program.done} of {config.num_evals}; envs reset")
+
+    def each_eval(evaluation):
+        metrics = evaluation.metrics
+        step = int(metrics["env_steps"][0])
+        cell["rows"].append(dict(step=step, task_return=metrics["eval/task_return"].tolist(),
+                                 episode_return=metrics["eval/episode_return"].tolist()))
+        cell["diagnostics"].append({k: np.asarray(metrics[k]).tolist()  # [programs] each
+                                    for k in DIAGNOSTICS if k in metrics})
+        print(f"eval {evaluation.number}/{config.num_evals}: step {step:,}, mean return "
+              f"{np.mean(cell['rows'][-1]['task_return']):.1f} ({evaluation.train_s:.0f} s)",
               flush=True)
-        if flushes_next:
-            t = time.time()
-            for step, evals in queue.flush():
-                meta["rows"].append(dict(step=step, task_return=evals["eval/task_return"].tolist(),
-                                         episode_return=evals["eval/episode_return"].tolist()))
-                print(f"eval {len(meta['rows'])}/{config.num_evals}: step {step:,}, mean return "
-                      f"{np.mean(meta['rows'][-1]['task_return']):.1f}", flush=True)
-            flush_s = time.time() - t
-            meta["eval_s"] += flush_s
-            print(f"  (a batch of evals in {flush_s:.1f} s)", flush=True)
-        if progress_dir:
-            extras, queue_meta = queue.saved()
-            meta.update(queue_meta)
-            progress.save(progress_dir, state, meta, extras, compact=True)
-    rows = meta["rows"]
+
+    try:
+        ran = loop.run(program, on_eval=each_eval, checkpointer=saver,
+                       to_save=lambda: ({"cell": cell}, None), time_budget=time_budget,
+                       t_start=t_start)
+    except loop.Diverged as error:
+        raise SystemExit(f"error: {error}") from None
+    if not ran.complete:
+        print(f"stopping after eval {ran.done} of {config.num_evals}: the time budget of "
+              f"{time_budget:.0f} s is near; run the same command again (carrying "
+              f"{progress_dir}) to go on")
+        return None
+    rows = cell["rows"]
     final = np.asarray(rows[-1]["task_return"])
     record = {
         "task": task, "method": method, "seeds": seeds, "env_steps_per_seed": rows[-1]["step"],
@@ -201,12 +174,11 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
         "task_return": [r["task_return"] for r in rows],  # [evals][programs]
         "episode_return": [r["episode_return"] for r in rows],
         # Training diagnostics of each chunk, {name: [evals][programs]} (agpo_jax.cli.DIAGNOSTICS).
-        "diagnostics": {k: [chunk.get(k) for chunk in meta.get("diagnostics", [])]
-                        for k in DIAGNOSTICS},
+        "diagnostics": {k: [chunk.get(k) for chunk in cell["diagnostics"]] for k in DIAGNOSTICS},
         "final_mean": float(final.mean()), "final_std": float(final.std()),
-        "compile_s": meta["compile_s"], "train_s": meta["train_s"], "eval_s": meta["eval_s"],
-        "eval_group": group, "device_calls": meta["calls"],
-        "gpu_minutes": (meta["compile_s"] + meta["train_s"] + meta["eval_s"]) / 60.0,
+        "compile_s": cell["compile_s"], "train_s": ran.train_s,  # train_s holds the evals
+        "eval_batch": batch, "device_calls": cell["calls"],
+        "gpu_minutes": (cell["compile_s"] + ran.train_s) / 60.0,
         "device": str(jax.devices()[0].device_kind),
         "date": datetime.date.today().isoformat(),
         "command": "python experiments/fig5.py " + " ".join(sys.argv[1:]),
@@ -374,10 +346,10 @@ def main(argv=None):
     parser.add_argument("--progress", default=None, metavar="DIR",
                         help="folder for the unfinished run (default .carry/fig5/...; 'none' "
                              "keeps nothing)")
-    parser.add_argument("--eval-group", type=int, default=0, metavar="N",
-                        help="evaluate N chunks' policies in one batch (default: the largest "
-                             "divisor of num_evals with N x num_eval_envs <= num_envs; see "
-                             "experiments/eval_queue.py)")
+    parser.add_argument("--eval-batch", type=int, default=0, metavar="N",
+                        help="run N chunks, then their evals in one batch (default: "
+                             "config.eval_batch, the largest divisor of num_evals with "
+                             "N x num_eval_envs <= num_envs)")
     parser.add_argument("--memory", action="store_true",
                         help="compile the cell's chunk program and print its device memory "
                              "(arguments, outputs, XLA temporaries) without training: how many "
@@ -408,8 +380,8 @@ def main(argv=None):
         overrides = parse_assignments(args.set)
     except ValueError as error:
         parser.error(f"--set: {error}")
-    if args.eval_group < 0:
-        parser.error(f"--eval-group {args.eval_group}: give a positive count, or 0 for auto")
+    if args.eval_batch < 0:
+        parser.error(f"--eval-batch {args.eval_batch}: give a positive count, or 0 for auto")
     if args.demo_mix:
         overrides["demo_mix"] = args.demo_mix
     betas = [float(b) for b in args.beta_sweep.split(",")] if args.beta_sweep else None
@@ -421,7 +393,7 @@ def main(argv=None):
         return memory
     folder = None if args.progress == "none" else (args.progress or progress_folder(path))
     record = run_cell(args.task, args.method, args.seeds, steps, overrides, args.results, betas,
-                      args.time_budget, folder, t_start, args.eval_group)
+                      args.time_budget, folder, t_start, args.eval_batch)
     if record is None:
         return None
     print(f"{args.task} {args.method}: final {record['final_mean']:.1f} ± {record['final_std']:.1f} "

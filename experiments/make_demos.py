@@ -20,11 +20,10 @@ For one dense task it:
   5. reloads each source from the written file, rolls out fresh episodes and compares
      their mean return with the recorded one (the reload check).
 
-Training writes the folder `<task>_progress` after every chunk (experiments/progress.py);
-the evals run in batches (experiments/eval_queue.py).
-With `--time-budget` and `--train-only`, a call that runs out of time stops there, and
-the next call with the same `--out` (the folder carried back) goes on from it, so a long
-run can span several device calls.
+Training (agpo_jax/loop.py) checkpoints into the folder `<task>_progress` after every
+call of evals. With `--time-budget` and `--train-only`, a call that runs out of time
+stops there, and the next call with the same `--out` goes on from it, so a long run can
+span several jobs.
 
     python experiments/make_demos.py --task halfcheetah --out /tmp/demos   # on the device
     python experiments/make_demos.py --tiny --out /tmp/demos               # CPU smoke (maze)
@@ -69,95 +68,59 @@ def choose_sources(eval_returns: np.ndarray, fractions=FRACTIONS):
     return [(e, s) for _, e, s in chosen]
 
 
-def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path, eval_group=0,
-                    train_only=False):
-    """PPO with `seeds` vmapped seeds; keeps host copies of each eval's policies.
+def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path, eval_batch=0):
+    """PPO with `seeds` vmapped seeds (agpo_jax.loop); keeps each eval's policies on the host.
 
-    The evals run `eval_group` at a time (0: config.eval_batch), with the numbers an
-    eval after each chunk would give. After every chunk it writes the folder
-    `progress_path` (all but the env states, the policies not yet evaluated included; see
-    experiments/progress.py). A later call resumes from it with freshly reset envs. A call
-    that runs out of time evaluates what is pending before it returns, unless `train_only`
-    (the next call will)."""
+    It checkpoints after every call into `progress_path` (without the env states; the
+    policies so far included), and a later call resumes from there with fresh episodes.
+    Returns (snapshots, rows, compile_s, train_s, status): snapshots[e] the policies
+    (params, normaliser) of eval e, leaves [seeds]; rows [env steps, train s, return per seed]."""
     import jax
 
-    import progress
-    from eval_queue import EvalQueue, check_group
-
+    from agpo_jax import loop
     from agpo_jax.methods import build
-    from agpo_jax.trainer import guard
 
-    group = eval_group or config.eval_batch
-    check_group(group, config.num_evals)  # before any compile
+    batch = eval_batch or config.eval_batch
+    loop.check_batch(batch, config.num_evals)  # before any compile
     trainer = build(config, env=env)
-    hparams = config.hparams()
     keys = jax.random.split(jax.random.PRNGKey(config.seed), seeds)
-    t0 = time.time()
-    init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
-    state = init(keys, hparams)
-    advance_fn = jax.vmap(trainer.advance, in_axes=(0, None))
-    advance = jax.jit(advance_fn).lower(state, hparams).compile()
-    queue = EvalQueue(trainer, advance_fn, state, hparams, group)
-    jax.block_until_ready(state)
-    compile_s = time.time() - t0
-    # snapshots[i] and times[i] (train seconds so far) for every chunk run; rows for the
-    # evaluated ones: [env steps, train seconds, return per seed].
-    snapshots, times, rows, train_s, last_chunk_s, resumed = [], [], [], 0.0, 0.0, False
-    if progress.exists(progress_path):
-        template = (state.params["policy"], state.obs_stats)
-        saved = progress.read_meta(progress_path)
-        state, extras, meta = progress.load(
-            progress_path, state, {"snapshots": [template] * saved["evals"], **queue.templates()})
-        queue.restore(extras, meta)
-        snapshots = extras["snapshots"]
-        rows, train_s, resumed = meta["rows"], meta["train_s"], True
-        times = meta["times"]
-        compile_s = meta["compile_s"]  # the first call's; this call's is logged
-        log(f"resumed from {progress_path} at chunk {len(snapshots)} ({len(queue.pending)} not "
-            f"yet evaluated); envs reset")
-    log(f"compiled in {time.time() - t0:.1f} s; {config.num_evals} evals of "
+    hparams = config.hparams()
+    shapes = jax.eval_shape(jax.vmap(trainer.init, in_axes=(0, None)), keys, hparams)
+    # Every eval's policies in one fixed-shape array, so a checkpoint can hold them.
+    kept = jax.tree.map(lambda x: np.zeros((config.num_evals,) + x.shape, x.dtype),
+                        (shapes.params["policy"], shapes.obs_stats))
+    saver = loop.Checkpointer(progress_path, env_states=False)
+    program = loop.start(trainer, keys, hparams, eval_batch=batch, checkpointer=saver,
+                         extras=kept)
+    kept = jax.tree.map(np.array, program.extras)  # writable host copies
+    meta = program.meta.get("demos", dict(rows=[], compile_s=program.compile_s))
+    if program.done:
+        log(f"resumed from {progress_path} at eval {program.done}; envs reset")
+    log(f"compiled in {program.compile_s:.1f} s; {config.num_evals} evals of "
         f"{config.steps_per_eval:,} steps per seed, {seeds} seeds x {config.num_envs} envs; "
-        f"evals {group} at a time")
+        f"evals {batch} at a time")
 
-    def flush():
-        for step, evals in queue.flush():
-            returns = evals["eval/task_return"]
-            rows.append([step, round(times[len(rows)], 2)] + [round(float(r), 3) for r in returns])
-            log(f"step {step:>11,}  {seeds * step / max(times[len(rows) - 1], 1e-9):>10,.0f} "
-                f"steps/s  eval {' '.join(f'{r:9.1f}' for r in returns)}  mean {returns.mean():9.1f}")
+    def each_eval(evaluation):
+        e, snapshot = evaluation.number - 1, jax.device_get(evaluation.snapshot)
+        for store, value in zip(jax.tree.leaves(kept),
+                                jax.tree.leaves((snapshot.policy_params, snapshot.obs_stats))):
+            store[e] = value
+        step, returns = int(evaluation.metrics["env_steps"][0]), evaluation.metrics["eval/task_return"]
+        meta["rows"].append([step, round(evaluation.train_s, 2)] + [round(float(r), 3) for r in returns])
+        log(f"step {step:>11,}  {seeds * step / max(evaluation.train_s, 1e-9):>10,.0f} "
+            f"steps/s  eval {' '.join(f'{r:9.1f}' for r in returns)}  mean {returns.mean():9.1f}")
 
-    def save():
-        extras, queue_meta = queue.saved()
-        progress.save(progress_path, state,
-                      dict(rows=rows, compile_s=compile_s, train_s=train_s, evals=len(snapshots),
-                           times=times, **queue_meta),
-                      {"snapshots": snapshots, **extras})
-
-    for index in range(len(snapshots), config.num_evals):
-        flushes_next = queue.flushes_after_next(index)
-        if last_chunk_s and progress.out_of_time(t_start, queue.next_chunk_s(last_chunk_s, index),
-                                                 time_budget):
-            log(f"stopping training after {index} chunks: the time budget of {time_budget} s is near")
-            if not train_only and queue.pending:
-                flush()
-                save()
-            break
-        t = time.time()
-        state, metrics, snapshot = advance(state, hparams)
-        problem = guard.host_message(jax.device_get(metrics))
-        if problem:  # nothing of this chunk is kept
-            raise SystemExit(f"error: {problem} (chunk {index + 1})")
-        step = int(np.asarray(jax.device_get(metrics["env_steps"]))[0])
-        last_chunk_s = time.time() - t
-        train_s += last_chunk_s
-        snapshots.append(jax.device_get((snapshot.policy_params, snapshot.obs_stats)))
-        times.append(train_s)
-        queue.add(step, snapshot)
-        if flushes_next:
-            flush()
-        save()
-    done = len(rows) == config.num_evals
-    return snapshots[:len(rows)], rows, compile_s, train_s, dict(resumed=resumed, complete=done)
+    try:
+        ran = loop.run(program, on_eval=each_eval, checkpointer=saver,
+                       to_save=lambda: ({"demos": meta}, kept), time_budget=time_budget,
+                       t_start=t_start)
+    except loop.Diverged as error:
+        raise SystemExit(f"error: {error}") from None
+    if ran.out_of_time:
+        log(f"stopping training after {ran.done} evals: the time budget of {time_budget} s is near")
+    snapshots = [jax.tree.map(lambda x, e=e: x[e], kept) for e in range(ran.done)]
+    return snapshots, meta["rows"], meta["compile_s"], ran.train_s, dict(
+        resumed=program.done > 0, complete=ran.complete)
 
 
 def main(argv=None):
@@ -177,15 +140,14 @@ def main(argv=None):
     parser.add_argument("--rescore-episodes", type=int, default=0, metavar="N",
                         help="before choosing the sources, score every snapshot again over N "
                              "deterministic episodes (for tasks whose training evals are noisy)")
-    parser.add_argument("--eval-group", type=int, default=0, metavar="N",
-                        help="evaluate N chunks' policies in one batch (default: the largest "
-                             "divisor of --num-evals with N x num_eval_envs <= num_envs; see "
-                             "experiments/eval_queue.py)")
+    parser.add_argument("--eval-batch", type=int, default=0, metavar="N",
+                        help="run N chunks, then their evals in one batch (default: "
+                             "config.eval_batch)")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="config overrides, e.g. total_steps=... (recorded in the json)")
     args = parser.parse_args(argv)
-    if args.eval_group < 0:
-        parser.error(f"--eval-group {args.eval_group}: give a positive count, or 0 for auto")
+    if args.eval_batch < 0:
+        parser.error(f"--eval-batch {args.eval_batch}: give a positive count, or 0 for auto")
     t_start = time.time()
 
     import jax
@@ -195,7 +157,7 @@ def main(argv=None):
     from agpo_jax.config import TrainConfig, parse_assignments
     from agpo_jax.demos import collect, policies
     from agpo_jax.presets import preset
-    from eval_queue import check_group
+    from agpo_jax.loop import check_batch
 
     task = "maze" if args.tiny else args.task
     counts = [int(c) for c in args.counts.split(",")] if args.counts else list(demo_lib.POOL_COUNTS)
@@ -212,9 +174,9 @@ def main(argv=None):
         parser.error(f"--set: {error}")
     config = TrainConfig(**values)  # checked here, before any compile
     try:
-        check_group(args.eval_group or config.eval_batch, config.num_evals)
+        check_batch(args.eval_batch or config.eval_batch, config.num_evals)
     except ValueError as error:
-        parser.error(f"--eval-group: {error}")
+        parser.error(f"--eval-batch: {error}")
     os.makedirs(args.out, exist_ok=True)
     log_file = open(os.path.join(args.out, f"{task}_make_demos.log"), "a")
 
@@ -228,7 +190,7 @@ def main(argv=None):
     env = envs.make(task, **config.env_overrides())
     snapshots, rows, compile_s, train_s, status = train_snapshots(
         config, env, args.seeds, log, args.time_budget, t_start,
-        os.path.join(args.out, f"{task}_progress"), args.eval_group, args.train_only)
+        os.path.join(args.out, f"{task}_progress"), args.eval_batch)
     if not status["complete"] and args.train_only:
         log(f"training stopped before its end ({len(rows)} of {config.num_evals} evals done); run "
             f"again with the same --out (carrying the folder {task}_progress) to go on")

@@ -8,7 +8,8 @@ import pytest
 from agpo_jax.bonuses import BonusBatch, make_agpo_bonus, make_pofd_bonus, make_rnd_bonus
 from agpo_jax.config import TrainConfig
 from agpo_jax.demos import resolve_demos
-from agpo_jax.trainer import bc, networks
+from agpo_jax.trainer import bc
+from agpo_jax.nn import networks
 from conftest import compiled_loops
 
 OBS, ACT = 2, 2
@@ -79,7 +80,8 @@ def test_agpo_refits_quality_detector_only_on_refit_steps(demos):
     changed = []
     for step in range(6):
         new_state, metrics = update(jax.random.PRNGKey(10 + step), state,
-                                    random_batch(jax.random.PRNGKey(20 + step)), jnp.int32(step))
+                                    random_batch(jax.random.PRNGKey(20 + step)), jnp.int32(step),
+                                    config.hparams())
         same = jax.tree.all(jax.tree.map(lambda a, b: bool(jnp.array_equal(a, b)),
                                          state.quality_detector, new_state.quality_detector))
         changed.append(not same)
@@ -101,7 +103,8 @@ def test_pofd_discriminator_separates_demos_from_random_actions(demos):
     policy = BonusBatch(obs=jnp.asarray(demos.obs[idx]),
                         action=jnp.asarray(rng.uniform(-1, 1, (4096, ACT)), jnp.float32),
                         next_obs=jnp.asarray(demos.obs[idx]), done=jnp.zeros(4096))
-    state, metrics = jax.jit(bonus.update)(jax.random.PRNGKey(1), state, policy, jnp.int32(0))
+    state, metrics = jax.jit(bonus.update)(jax.random.PRNGKey(1), state, policy, jnp.int32(0),
+                                           config.hparams())
     assert float(metrics["pofd/disc_accuracy"]) > 0.75
     demo_bonus = bonus.compute(state, jnp.asarray(demos.obs), jnp.asarray(demos.action), None)
     policy_bonus = bonus.compute(state, policy.obs, policy.action, None)
@@ -123,7 +126,8 @@ def test_rnd_bonus_falls_on_often_seen_states():
     first = float(bonus.compute(state, None, None, probe)[0])
     losses = []
     for step in range(10):
-        state, metrics = update(jax.random.PRNGKey(step), state, seen, jnp.int32(step))
+        state, metrics = update(jax.random.PRNGKey(step), state, seen, jnp.int32(step),
+                                config.hparams())
         losses.append(float(metrics["rnd/predictor_loss"]))
     after = float(bonus.compute(state, None, None, probe)[0])
     # The predictor catches up on the seen state; an unseen one stays surprising.
@@ -137,7 +141,7 @@ def test_bc_lowers_its_l2_loss(demos):
     policy = networks.make_policy_network(OBS, ACT, config.policy_hidden)
     init = bc.make_bc_init(config, policy.apply, demos.obs, demos.action)
     params = policy.init(jax.random.PRNGKey(0))
-    from agpo_jax.trainer import normalizer
+    from agpo_jax.nn import normalizer
     stats = normalizer.from_data(jnp.asarray(demos.obs))
     before = float(bc.bc_loss(policy.apply, params, stats, demos.obs, demos.action))
     trained, trained_stats = jax.jit(init)(jax.random.PRNGKey(1), params, normalizer.init(OBS))
@@ -227,7 +231,7 @@ def test_agpo_ablation_switches(demos):
     refits = []
     for i in range(8):
         state, metrics = update(jax.random.PRNGKey(i), state, random_batch(jax.random.PRNGKey(i)),
-                                jnp.int32(i))
+                                jnp.int32(i), config.hparams())
         refits.append(int(metrics["detector/refits"]))
     assert refits == [0, 0, 1, 1, 2, 2, 2, 3]  # updates 2, 4, 7 end past 25k, 50k, 75k steps
     # Algorithm 1, line 7: the warm-up rows leave D_q after its first fit.
@@ -266,3 +270,21 @@ def test_rnd_trains_a_second_value_head_with_its_papers_coefficients():
     single = build(config.replace(rnd_value_head=False), env=envs.make("probe_constant"))
     state1, _ = jax.jit(single.train)(jax.random.PRNGKey(0), config.hparams())
     assert jax.tree.leaves(state1.params["value"])[-1].shape[-1] == 1
+
+
+def test_rnd_return_normaliser_follows_a_traced_discount():
+    # A vmapped sweep of the discount must reach RND's running std of the intrinsic
+    # return, not only the value head: the discount is read from the traced HParams.
+    config = TrainConfig(method="rnd", rnd_steps=1, rnd_batch=16)
+    bonus = make_rnd_bonus(config, OBS, num_envs=8)
+    state = bonus.init(jax.random.PRNGKey(0))
+    batch = random_batch(jax.random.PRNGKey(1), (4, 5, 8))
+    sweep = jax.tree.map(lambda *x: jnp.stack(x), config.hparams(),
+                         config.replace(intrinsic_discounting=0.5).hparams())
+    states, _ = jax.vmap(bonus.update, in_axes=(None, None, None, None, 0))(
+        jax.random.PRNGKey(2), state, batch, jnp.int32(0), sweep)
+    var = np.asarray(states.return_stats.var)
+    assert var[0, 0] > 2 * var[1, 0] > 0  # gamma 0.99 sums more of the raw bonus than 0.5
+    alone, _ = bonus.update(jax.random.PRNGKey(2), state, batch, jnp.int32(0),
+                            config.replace(intrinsic_discounting=0.5).hparams())
+    np.testing.assert_allclose(np.asarray(alone.return_stats.var), var[1], rtol=1e-6)

@@ -14,7 +14,7 @@ import pytest
 
 from agpo_jax.config import TrainConfig
 from agpo_jax.envs.base import Env, State
-from agpo_jax.trainer import normalizer
+from agpo_jax.nn import normalizer
 from agpo_jax.trainer.ppo import Transition, make_train
 
 OBS, ACT, T, B = 4, 2, 6, 8
@@ -137,7 +137,7 @@ def test_our_default_advantages_differ_from_braxs():
 def test_resampled_entropy_reaches_the_policy_mean():
     """Brax's entropy estimate samples afresh, so its tanh term pulls the mean towards 0;
     at the rollout's stored action the mean gets no gradient from the entropy."""
-    from agpo_jax.trainer import networks
+    from agpo_jax.nn import networks
 
     logits = jnp.array([[1.5, -0.5, 0.2, 0.1]])  # mean (1.5, -0.5), pre-softplus scales
     stored = jnp.array([[0.3, 0.4]])
@@ -156,7 +156,7 @@ def test_entropy_estimator_in_the_update(estimator):
     The rollout's raw actions are set far out in tanh's saturation (u = 6), where the
     squashed entropy's one-sample estimate is about -10 per action dimension lower than at
     the policy's own samples (scale near 0.7)."""
-    from agpo_jax.trainer import networks
+    from agpo_jax.nn import networks
 
     config = TrainConfig(env="maze", num_envs=B, batch_size=B, num_minibatches=2,
                          unroll_length=T, update_epochs=1, entropy_cost=0.1,

@@ -115,3 +115,28 @@ def test_play_evaluates_a_run_and_draws_the_maze(tmp_path, capsys):
     with pytest.raises(SystemExit) as info:
         play.main([str(tmp_path), "--episodes", "4"])
     assert info.value.code == 2 and "does not exist; give a run folder" in capsys.readouterr().err
+    play.main([out, "--episodes", "2", "--step", "2"])  # the run keeps evals 2 and 3
+    assert "over 2 episodes" in capsys.readouterr().out
+    for argv, message in [(["--step", "1"], "keeps the checkpoints of evals [2, 3], not 1"),
+                          (["--video", "v.mp4"], "the maze has no 3-D model; draw its paths"),
+                          (["--video", "v.avi"], "give a file ending in .mp4, .gif, .html")]:
+        with pytest.raises(SystemExit) as info:
+            play.main([out] + argv)
+        err = capsys.readouterr().err
+        assert info.value.code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--env", "maze", "--video-every", "1"], "the maze has no 3-D model"),
+    (["--env", "brax:ant", "--video-every", "-1"], "--video-every -1: give 0"),
+    (["--env", "brax:ant", "--video-every", "0"], "ffmpeg is not on PATH"),  # mp4 by default
+    (["--env", "playground:AcrobotSwingup", "--video-every", "0", "--video-format", "html"],
+     "Brax's HTML viewer shows Brax tasks only")])
+def test_bad_video_flags_fail_before_compile(argv, message, capsys, tmp_path, monkeypatch):
+    import shutil
+    monkeypatch.setattr(shutil, "which", lambda name, *a, **k: None)  # a machine without ffmpeg
+    with pytest.raises(SystemExit) as info:
+        cli.main(argv + ["--method", "ppo", "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not os.path.exists(tmp_path / "run" / "config.json")

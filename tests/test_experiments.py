@@ -24,7 +24,7 @@ def test_fig5_records_a_cell_then_skips_it(tmp_path, capsys):
     assert record["seeds"] == 2 and len(record["task_return"]) == 2
     assert len(record["task_return"][0]) == 2
     assert record["gpu_minutes"] == pytest.approx(
-        (record["compile_s"] + record["train_s"] + record["eval_s"]) / 60.0)
+        (record["compile_s"] + record["train_s"]) / 60.0)
     with open(tmp_path / "maze__agpo-iforest.json") as f:
         assert json.load(f)["config"]["detector"] == "iforest"
     assert fig5.main(argv) is None and "already recorded" in capsys.readouterr().out
@@ -167,51 +167,17 @@ def test_fig5_beta_sweep_and_demo_mix_cells(tmp_path):
 
 def test_make_demos_resumes_training_across_calls(tmp_path):
     import make_demos
+    from agpo_jax import checkpoint
     argv = ["--tiny", "--out", str(tmp_path), "--seeds", "2", "--num-evals", "4",
-            "--check-episodes", "2", "--train-only"]
+            "--check-episodes", "2", "--train-only", "--eval-batch", "1"]
     # A budget that ends training after the first eval: the call stops, keeping its progress.
     assert make_demos.main(argv + ["--time-budget", "1e-3"]) is None
-    assert (tmp_path / "maze_progress" / "index.json").exists()
+    assert checkpoint.latest_step(str(tmp_path / "maze_progress")) == 1
     summary = make_demos.main(argv)
     assert summary["resumed"] and summary["training_complete"]
     with open(tmp_path / "maze_train.csv") as f:
         steps = [int(line.split(",")[0]) for line in f.read().splitlines()[1:]]
     assert len(steps) == 4 and steps == sorted(steps) and len(set(steps)) == 4
-
-
-def test_eval_queue_gives_the_numbers_of_an_eval_after_each_chunk():
-    """On a probe whose return moves with the policy and the eval key: 5 chunks, evaluated
-    two at a time (the last batch padded), against trainer.chunk's own evals."""
-    import jax
-    import numpy as np
-    from eval_queue import EvalQueue
-
-    from agpo_jax.config import TrainConfig
-    from agpo_jax.methods import build
-
-    config = TrainConfig(env="probe_target", method="ppo", num_envs=16, batch_size=16,
-                         num_minibatches=1, unroll_length=4, update_epochs=2, num_evals=5,
-                         num_eval_envs=8, total_steps=5 * 2 * 64, learning_rate=3e-2,
-                         policy_hidden=(8,), value_hidden=(8,))
-    trainer = build(config)
-    hparams = config.hparams()
-    state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(
-        jax.random.split(jax.random.PRNGKey(3), 2), hparams)
-    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)))
-    advance_fn = jax.vmap(trainer.advance, in_axes=(0, None))
-    advance = jax.jit(advance_fn)
-    queue = EvalQueue(trainer, advance_fn, state, hparams, group=2)
-    expected, got, ours = [], [], state
-    for i in range(config.num_evals):
-        state, metrics = chunk(state, hparams)
-        expected.append(np.asarray(metrics["eval/task_return"]))
-        ours, metrics, snapshot = advance(ours, hparams)
-        queue.add(int(metrics["env_steps"][0]), snapshot)
-        if queue.full() or i == config.num_evals - 1:
-            got += [evals["eval/task_return"] for _, evals in queue.flush()]
-    assert len(got) == 5 and not queue.pending
-    np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-6)
-    assert len({round(float(r), 4) for r in np.ravel(expected)}) > 5  # the returns do move
 
 
 def test_make_demos_batched_evals_give_the_curve_of_one_eval_per_chunk(tmp_path):
@@ -221,7 +187,7 @@ def test_make_demos_batched_evals_give_the_curve_of_one_eval_per_chunk(tmp_path)
     for group in ("1", "2"):
         out = tmp_path / group
         summary = make_demos.main(["--tiny", "--out", str(out), "--seeds", "2", "--num-evals", "4",
-                                   "--check-episodes", "2", "--eval-group", group])
+                                   "--check-episodes", "2", "--eval-batch", group])
         assert summary["training_complete"]
         with open(out / "maze_train.csv") as f:
             curves[group] = [[float(x) for x in line.split(",")[2:]]
@@ -229,7 +195,7 @@ def test_make_demos_batched_evals_give_the_curve_of_one_eval_per_chunk(tmp_path)
     assert len(curves["1"]) == 4
     np.testing.assert_allclose(curves["1"], curves["2"], atol=1e-3)  # the CSV keeps 3 decimals
     with pytest.raises(SystemExit):
-        make_demos.main(["--tiny", "--out", str(tmp_path / "bad"), "--eval-group", "3",
+        make_demos.main(["--tiny", "--out", str(tmp_path / "bad"), "--eval-batch", "3",
                          "--num-evals", "2"])
 
 
@@ -237,10 +203,11 @@ def test_fig5_cell_resumes_across_calls(tmp_path):
     import fig5
     argv = ["--task", "maze", "--method", "ppo", "--seeds", "2", "--steps", "640",
             "--results", str(tmp_path / "fig5"), "--progress", str(tmp_path / "cell")] + TINY
-    argv += ["--set", "num_evals=3"]
+    argv += ["--set", "num_evals=3", "--eval-batch", "1"]
+    from agpo_jax import checkpoint
     # A budget that ends the call after its first eval: no record yet, the progress kept.
     assert fig5.main(argv + ["--time-budget", "1e-3"]) is None
-    assert (tmp_path / "cell" / "index.json").exists()
+    assert checkpoint.latest_step(str(tmp_path / "cell")) == 1
     assert not (tmp_path / "fig5" / "maze__ppo.json").exists()
     record = fig5.main(argv)
     assert record["device_calls"] == 2 and len(record["steps"]) == 3
@@ -249,7 +216,7 @@ def test_fig5_cell_resumes_across_calls(tmp_path):
 
 
 def test_fig5_batched_evals_match_evaluating_after_each_chunk(tmp_path):
-    """Evals run two at a time (the last batch padded) give the numbers of trainer.chunk."""
+    """Evals run three at a time give the numbers of trainer.chunk after each chunk."""
     import jax
     import numpy as np
     import fig5
@@ -261,8 +228,8 @@ def test_fig5_batched_evals_match_evaluating_after_each_chunk(tmp_path):
                      update_epochs=2, num_eval_envs=8, learning_rate=3e-3, policy_hidden=(8,),
                      value_hidden=(8,), num_evals=3)
     record = fig5.run_cell("probe_target", "ppo", 2, 1536, overrides, str(tmp_path),
-                           eval_group=2)
-    assert record["eval_group"] == 2 and len(record["task_return"]) == 3
+                           eval_batch=3)
+    assert record["eval_batch"] == 3 and len(record["task_return"]) == 3
     assert len({round(r, 5) for r in np.ravel(record["task_return"])}) == 6
     config = fig5.cell_config("probe_target", "ppo", 1536, overrides)
     trainer = build(config)
@@ -277,15 +244,17 @@ def test_fig5_batched_evals_match_evaluating_after_each_chunk(tmp_path):
                                    rtol=1e-5, atol=1e-6)
         np.testing.assert_allclose(record["episode_return"][i], metrics["eval/episode_return"],
                                    rtol=1e-5, atol=1e-6)
-    with pytest.raises(ValueError, match="eval group 4"):
+    with pytest.raises(ValueError, match="eval batch 4: give a divisor of num_evals"):
         fig5.run_cell("maze", "ppo", 1, 480, parse_assignments(TINY[1::2]), str(tmp_path),
-                      eval_group=4)
+                      eval_batch=4)
 
 
-def test_progress_round_trip_keeps_all_but_the_env_states(tmp_path, monkeypatch):
+def test_checkpoints_without_env_states_keep_the_rest(tmp_path, monkeypatch):
+    """agpo_jax.loop's Checkpointer as the harnesses use it: the env states left out (a
+    resumed run gets fresh ones), extra arrays beside the state, the replay compacted."""
     import jax
     import numpy as np
-    import progress
+    from agpo_jax import checkpoint, loop
     from agpo_jax.config import TrainConfig
     from agpo_jax.methods import build
 
@@ -296,25 +265,25 @@ def test_progress_round_trip_keeps_all_but_the_env_states(tmp_path, monkeypatch)
     trainer = build(config)
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
     state = init(jax.random.split(jax.random.PRNGKey(0), 2), config.hparams())  # replay warmed up
-    monkeypatch.setattr(progress, "PART_BYTES", 2048)  # force several parts and split arrays
-    progress.save(str(tmp_path / "p"), state, {"rows": [1, 2]}, {"extra": [np.arange(3.0)]})
-    assert len(list((tmp_path / "p").glob("part*.npz"))) > 2
     fresh = init(jax.random.split(jax.random.PRNGKey(1), 2), config.hparams())
-    restored, extras, meta = progress.load(str(tmp_path / "p"), fresh, {"extra": [np.zeros(3)]})
-    assert meta == {"rows": [1, 2]}
+    saver = loop.Checkpointer(str(tmp_path / "p"), env_states=False)
+    saver.save(1, state, {"rows": [1, 2]}, {"extra": [np.arange(3.0)]})
+    restored, extras, meta = saver.restore(fresh, {"extra": [np.zeros(3)]})
+    assert meta["rows"] == [1, 2]
     np.testing.assert_array_equal(extras["extra"][0], np.arange(3.0))
     for name in ("params", "opt_state", "obs_stats", "bonus_state", "key", "update_step"):
         for a, b in zip(jax.tree.leaves(getattr(restored, name)), jax.tree.leaves(getattr(state, name))):
             np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     for a, b in zip(jax.tree.leaves(restored.env_state), jax.tree.leaves(fresh.env_state)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # envs: the fresh ones
-    with pytest.raises(ValueError, match="resume with the same settings"):
-        progress.load(str(tmp_path / "p"), init(jax.random.split(jax.random.PRNGKey(1), 3),
-                                                 config.hparams()))
+    with pytest.raises(checkpoint.CheckpointError, match="resume with the same config and seed count"):
+        saver.restore(init(jax.random.split(jax.random.PRNGKey(1), 3), config.hparams()),
+                      {"extra": [np.zeros(3)]})
     # compact: the bonus state's large float arrays come back rounded, the rest exact.
-    monkeypatch.setattr(progress, "COMPACT_OVER", 100)
-    progress.save(str(tmp_path / "c"), state, {}, compact=True)
-    restored, _, _ = progress.load(str(tmp_path / "c"), fresh)
+    monkeypatch.setattr(loop, "COMPACT_OVER", 100)
+    compact = loop.Checkpointer(str(tmp_path / "c"), env_states=False, compact=True)
+    compact.save(1, state, {})
+    restored, _, _ = compact.restore(fresh)
     rounded = 0
     for a, b in zip(jax.tree.leaves(restored.bonus_state), jax.tree.leaves(state.bonus_state)):
         a, b = np.asarray(a), np.asarray(b)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from agpo_jax.config import TrainConfig
-from agpo_jax.trainer import networks
+from agpo_jax.nn import networks
 from agpo_jax.trainer.losses import LossNetworks, ppo_loss
 
 OBS, ACT, N = 3, 2, 256

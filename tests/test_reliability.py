@@ -310,9 +310,15 @@ def test_mjx_tasks_train_checkpoint_and_resume(task, tmp_path):
             "--policy-hidden", "8", "--value-hidden", "8", "--quiet", "--no-plot"]
     cli.run(argv + ["--out", out, "--stop-after", "1"])
     assert checkpoint.latest_step(os.path.join(out, "checkpoints")) == 1
-    result = cli.run(["--out", out, "--resume", "--quiet", "--no-plot"])
+    result = cli.run(["--out", out, "--resume", "--quiet", "--no-plot",
+                      "--video-every", "0", "--video-format", "gif"])
     assert [r["step"] for r in result["rows"]] == [128 + 32, 256 + 32]
     assert checkpoint.latest_step(os.path.join(out, "checkpoints")) == 2
+    from PIL import Image  # MuJoCo's renderer drew the last eval's episode
+    with Image.open(os.path.join(out, "videos", "eval_002.gif")) as gif:
+        # the first state, then each step until the episode ends (20 at most; ant can fall)
+        assert 2 <= gif.n_frames <= 21 and gif.size == (320, 240)
+        assert np.asarray(gif.convert("RGB")).std() > 10
 
 
 # ---- demo files ----

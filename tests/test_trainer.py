@@ -6,7 +6,8 @@ import pytest
 from agpo_jax import envs
 from agpo_jax.config import TrainConfig
 from agpo_jax.presets import preset
-from agpo_jax.trainer import make_train, networks, normalizer
+from agpo_jax.trainer import make_train
+from agpo_jax.nn import networks, normalizer
 
 SMALL = dict(num_envs=16, batch_size=16, unroll_length=10, num_minibatches=4, update_epochs=2,
              num_evals=2, num_eval_envs=4, policy_hidden=(16,), value_hidden=(16,))

@@ -51,7 +51,6 @@ from flax import struct
 from agpo_jax import detectors
 from agpo_jax.bonuses import replay
 from agpo_jax.bonuses.base import Bonus, flatten
-from agpo_jax.detectors._sampling import draw_subsample
 
 
 CALIBRATION_ROWS = 1024
@@ -105,7 +104,7 @@ def fit_standardized(detector, key, x, mask=None, calibrate: bool = True,
     z = (x - mean) / std
     params = detector.fit(key_fit, z, mask=mask)
     if calibrate:
-        rows, valid = draw_subsample(key_rows, mask, min(CALIBRATION_ROWS, x.shape[0]))
+        rows, valid = detectors.draw_subsample(key_rows, mask, min(CALIBRATION_ROWS, x.shape[0]))
         quantiles = jnp.sort(jnp.where(valid, detector.score(params, z[rows]), jnp.inf))
     else:
         quantiles = jnp.zeros((0,))
@@ -192,7 +191,7 @@ def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
                                              demo_input(flat.obs[rows], flat.action[rows]))
         return {"agpo/quality_mean": quality.mean(), "agpo/demo_likeness_mean": demo_like.mean()}
 
-    def update(key, state, batch, update_index):
+    def update(key, state, batch, update_index, hparams):
         diagnostics = factors(jax.random.fold_in(key, 1), state, batch)  # before the refit
         key_insert, key_fit = jax.random.split(key)
         buffer = _insert(key_insert, state, batch)

@@ -13,8 +13,9 @@ A `Bonus` is a NamedTuple of pure functions, in the shape of an optax transform:
         auto-reset); `action` is the env action. By default once after the rollout's
         scan, on each unroll's T * B transitions; with `bonus_in_rollout` at every env
         step in the scan. `state` is fixed during a rollout, so both give the same bonus.
-    update(key, state, batch, update_index) -> (state, metrics)
-        Called after each rollout, before the PPO epochs.
+    update(key, state, batch, update_index, hparams) -> (state, metrics)
+        Called after each rollout, before the PPO epochs. `hparams` are the run's traced
+        coefficients (config.HParams), so a vmapped sweep of them reaches the bonus too.
 
 `batch` is a `BonusBatch` of arrays with any leading shape [..., dim].
 The trainer learns from reward_scaling * (env_reward + bonus_scale * bonus).
@@ -56,7 +57,7 @@ def zero_bonus() -> Bonus:
     def compute(state, obs, action, next_obs):
         return jnp.zeros(obs.shape[:-1])
 
-    def update(key, state, batch, update_index) -> tuple[Any, Dict[str, jax.Array]]:
+    def update(key, state, batch, update_index, hparams) -> tuple[Any, Dict[str, jax.Array]]:
         return state, {}
 
     return Bonus(init=lambda key: (), warmup=lambda key, state, batch: state,

@@ -20,7 +20,7 @@ import optax
 from flax import struct
 
 from agpo_jax.bonuses.base import Bonus, flatten
-from agpo_jax.trainer.networks import make_mlp
+from agpo_jax.nn.networks import make_mlp
 
 MAX_BONUS = 10.0  # -log D is clipped at D = e^-10 so that one pair can't dominate
 
@@ -60,7 +60,7 @@ def make_pofd_bonus(config, demo_pairs: np.ndarray) -> Bonus:
     def accuracy(params, policy_pairs, demo_batch):
         return 0.5 * ((logit(params, policy_pairs) > 0).mean() + (logit(params, demo_batch) < 0).mean())
 
-    def update(key, state, batch, update_index):
+    def update(key, state, batch, update_index, hparams):
         flat = flatten(batch)
         pairs = jnp.concatenate([flat.obs, flat.action], axis=-1)
         key_policy, key_demo = jax.random.split(key)

@@ -21,8 +21,8 @@ import optax
 from flax import struct
 
 from agpo_jax.bonuses.base import Bonus, flatten
-from agpo_jax.trainer import normalizer
-from agpo_jax.trainer.networks import make_mlp
+from agpo_jax.nn import normalizer
+from agpo_jax.nn.networks import make_mlp
 
 
 @struct.dataclass
@@ -40,9 +40,6 @@ def make_rnd_bonus(config, obs_size: int, num_envs: int) -> Bonus:
     predictor_net = make_mlp(obs_size, config.rnd_hidden, config.rnd_embedding)
     optimizer = optax.adam(config.rnd_learning_rate)
     steps, rows = config.auxiliary_steps[2:]
-    # The running std of the intrinsic return, by the intrinsic head's discount (a static
-    # copy of it: a vmapped sweep of intrinsic_discounting reaches the value head, not this).
-    gamma = config.intrinsic_discounting if config.rnd_value_head else config.discounting
 
     def _inputs(state, next_obs):
         return jnp.clip(normalizer.normalize(state.obs_stats, next_obs), -5.0, 5.0)
@@ -66,7 +63,9 @@ def make_rnd_bonus(config, obs_size: int, num_envs: int) -> Bonus:
     def compute(state, obs, action, next_obs):
         return raw_bonus(state, state.predictor, next_obs) / jnp.sqrt(state.return_stats.var[0] + 1e-8)
 
-    def update(key, state, batch, update_index):
+    def update(key, state, batch, update_index, hparams):
+        # The running std of the intrinsic return, by the discount of the head that learns it.
+        gamma = hparams.intrinsic_discounting if config.rnd_value_head else hparams.discounting
         # batch leaves are [U, T, B, ...]: walk the U * T steps in time order, per env.
         next_obs = batch.next_obs.reshape((-1,) + batch.next_obs.shape[2:])  # [U*T, B, obs]
         raw = raw_bonus(state, state.predictor, next_obs)                     # [U*T, B]

@@ -25,8 +25,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from agpo_jax.demos.dataset import DemoError
-from agpo_jax.trainer import networks, normalizer
-from agpo_jax.trainer.ppo import make_policy_fn
+from agpo_jax.nn import networks, normalizer
+from agpo_jax.nn import make_policy_fn
 
 
 class SourcePolicy(NamedTuple):

@@ -17,6 +17,7 @@ import functools
 from typing import Any, Callable, NamedTuple
 
 from agpo_jax.detectors import iforest, ocsvm
+from agpo_jax.detectors._sampling import draw_subsample
 
 
 class Detector(NamedTuple):
@@ -51,4 +52,4 @@ def make(name: str, *, unroll: bool = False, **settings) -> Detector:
     return Detector(functools.partial(module.fit, **settings), score, unroll)
 
 
-__all__ = ["Detector", "DETECTORS", "iforest", "make", "ocsvm"]
+__all__ = ["Detector", "DETECTORS", "draw_subsample", "iforest", "make", "ocsvm"]

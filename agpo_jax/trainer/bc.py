@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from agpo_jax.trainer import networks, normalizer
+from agpo_jax.nn import networks, normalizer
 
 
 def bc_loss(policy_apply, params, obs_stats, obs, actions, normalize: bool = True):

@@ -13,7 +13,7 @@ from typing import Any, Callable, Dict, NamedTuple, Tuple
 import jax
 import jax.numpy as jnp
 
-from agpo_jax.trainer import networks
+from agpo_jax.nn import networks
 
 
 class LossNetworks(NamedTuple):

@@ -11,9 +11,8 @@ the evaluation needs) followed by `evaluate(snapshot)`. A caller may keep the
 snapshots and evaluate several in one batch later, which gives the same numbers in
 fewer sequential env steps. `chunks(state, hparams, batch)` does so for `batch` chunks;
 `train` (`init`, then `config.num_evals` chunks) runs `chunks` of `config.eval_batch`.
-The CLI drives `chunks` (of `--eval-batch`, 1 by default) from a short Python loop for
-progress, CSV rows and checkpoints; experiments/eval_queue.py batches `advance`'s
-snapshots for the harnesses that stop on a time budget.
+Every entry point drives `chunks` from agpo_jax/loop.py's host loop (progress, rows,
+checkpoints, time budgets).
 
 One loop level per function: `_env_step` (one step of B envs), `_rollout`
 (U unrolls of T steps), `_update_minibatch`, `_update_epoch`, `_update_step`.
@@ -31,7 +30,8 @@ from flax import struct
 from agpo_jax.bonuses.base import Bonus, BonusBatch, zero_bonus
 from agpo_jax.config import HParams, TrainConfig
 from agpo_jax.envs import Env, wrap, wrap_eval
-from agpo_jax.trainer import guard, losses, networks, normalizer
+from agpo_jax.nn import make_policy_fn, networks, normalizer
+from agpo_jax.trainer import guard, losses
 from agpo_jax.trainer.gae import ESTIMATORS, two_head_advantages
 
 
@@ -97,19 +97,6 @@ class Trainer(NamedTuple):
 def _norm(tree) -> jax.Array:
     """The global L2 norm of a pytree (what optax.clip_by_global_norm clips)."""
     return jnp.sqrt(sum(jnp.sum(jnp.square(x)) for x in jax.tree.leaves(tree)))
-
-
-def make_policy_fn(policy_apply, normalize_observations: bool):
-    """make_inference_fn in Brax's sense: (params, obs_stats) -> obs -> deterministic action."""
-
-    def make(params, obs_stats):
-        def act(obs):
-            if normalize_observations:
-                obs = normalizer.normalize(obs_stats, obs)
-            return networks.mode(policy_apply(params, obs))
-        return act
-
-    return make
 
 
 def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
@@ -307,7 +294,7 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
             (state.episode_return, state.episode_rewarded), key_rollout)
         bonus_batch = BonusBatch(data.obs, data.action, data.next_obs, data.done)
         bonus_state, bonus_metrics = bonus.update(key_bonus, state.bonus_state, bonus_batch,
-                                                  state.update_step)
+                                                  state.update_step, hparams)
         obs_stats = (normalizer.update(state.obs_stats, data.obs)
                      if config.normalize_observations else state.obs_stats)
         params, opt_state, metrics = _learn(state.params, state.opt_state, obs_stats, data,
@@ -415,7 +402,8 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
 
     def chunks(state: TrainState, hparams: HParams, batch: int):
         """`batch` chunks with their evals run in one batch: a scan of `advance`, then one
-        vmapped `evaluate`. The numbers of `batch` calls of `chunk`; metrics [batch, ...]."""
+        vmapped `evaluate`. The numbers of `batch` calls of `chunk`. Returns (state,
+        metrics, the EvalSnapshots the evals scored), leaves [batch, ...]."""
 
         def advance_keeping_snapshot(state, _):
             state, metrics, snapshot = advance(state, hparams)
@@ -424,24 +412,24 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         state, (metrics, snapshots) = jax.lax.scan(advance_keeping_snapshot, state, None,
                                                    length=batch)
         metrics.update(jax.vmap(evaluate)(snapshots))
-        return state, metrics
+        return state, metrics, snapshots
 
     def train(key: jax.Array, hparams: HParams):
         """The whole run. Returns (final state, metrics with a leading [num_evals] axis).
 
         The numbers of a scan of `chunk`, with the evals run `config.eval_batch` at a time."""
         batch = config.eval_batch
-        state, metrics = jax.lax.scan(lambda s, _: chunks(s, hparams, batch), init(key, hparams),
-                                      None, length=config.num_evals // batch)
+        state, metrics = jax.lax.scan(lambda s, _: chunks(s, hparams, batch)[:2],
+                                      init(key, hparams), None, length=config.num_evals // batch)
         return state, jax.tree.map(lambda x: x.reshape((config.num_evals,) + x.shape[2:]), metrics)
 
     def rollout_piece(state: TrainState):
         return _rollout(state.params, state.obs_stats, state.bonus_state, state.env_state,
                         (state.episode_return, state.episode_rewarded), state.key)[2]
 
-    def bonus_piece(state: TrainState, data: Transition):
+    def bonus_piece(state: TrainState, data: Transition, hparams: HParams):
         batch = BonusBatch(data.obs, data.action, data.next_obs, data.done)
-        return bonus.update(state.key, state.bonus_state, batch, state.update_step)
+        return bonus.update(state.key, state.bonus_state, batch, state.update_step, hparams)
 
     def learn_piece(state: TrainState, data: Transition, hparams: HParams):
         return _learn(state.params, state.opt_state, state.obs_stats, data, hparams, state.key)

@@ -10,7 +10,7 @@ import jax, jax.numpy as jnp, numpy as np
 from agpo_jax.config import TrainConfig
 from agpo_jax.methods import build
 from agpo_jax.presets import preset
-from agpo_jax.trainer.ppo import make_policy_fn
+from agpo_jax.nn import make_policy_fn
 from agpo_jax.envs.maze import ROUTES, Maze
 
 SEEDS = int(sys.argv[2]) if len(sys.argv) > 2 else 5
