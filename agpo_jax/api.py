@@ -30,14 +30,11 @@ def _fail(message: str):
     raise ValueError(message)
 
 
-def _policy_of(trainer, config, state, seed: int) -> Callable:
+def _policy_of(trainer, state, seed: int) -> Callable:
     import jax
 
-    from agpo_jax.nn import make_policy_fn
-
     pick = lambda tree: jax.tree.map(lambda x: x[seed], tree)
-    return make_policy_fn(trainer.policy_apply, config.normalize_observations)(
-        pick(state.params["policy"]), pick(state.obs_stats))
+    return trainer.policy(pick(state.params["policy"]), pick(state.obs_stats))
 
 
 def train(config, progress_fn: Optional[Callable[[int, Dict[str, Any]], None]] = None, *,
@@ -59,7 +56,7 @@ def train(config, progress_fn: Optional[Callable[[int, Dict[str, Any]], None]] =
     cli._prepare_out(out, args, _fail)
     with cli._Interrupts() as interrupts:
         result = cli._train(args, config, group, interrupts, on_eval=progress_fn)
-    policy = _policy_of(result["trainer"], config, result["state"], 0)
+    policy = _policy_of(result["trainer"], result["state"], 0)
     return TrainResult(result["rows"], policy, out, result["state"])
 
 
@@ -86,4 +83,4 @@ def load_policy(run_dir: str, seed: int = 0, step: Optional[int] = None) -> Call
     keys = jax.random.split(jax.random.PRNGKey(config.seed), seeds)
     template = jax.eval_shape(jax.vmap(trainer.init, in_axes=(0, None)), keys, config.hparams())
     state, _ = checkpoint.restore(ckpt_dir, template, step=step)
-    return _policy_of(trainer, config, state, seed)
+    return _policy_of(trainer, state, seed)

@@ -404,10 +404,10 @@ def run(argv: Optional[List[str]] = None) -> Dict[str, Any]:
 
 def _recorder(env, trainer, config):
     from agpo_jax import video
-    from agpo_jax.nn import make_policy_fn
+    from agpo_jax.trainer import episode_length
 
-    make_policy = make_policy_fn(trainer.policy_apply, config.normalize_observations)
-    return video.recorder(env, lambda p, obs: make_policy(*p)(obs), trainer.episode_length)
+    return video.recorder(env, lambda p, obs: trainer.policy(*p)(obs),
+                          episode_length(config, env))
 
 
 def _train(args, config, group: int, interrupts: _Interrupts, on_eval=None) -> Dict[str, Any]:
@@ -421,7 +421,7 @@ def _train(args, config, group: int, interrupts: _Interrupts, on_eval=None) -> D
     from agpo_jax.methods import build
 
     out, ckpt_dir = args.out, os.path.join(args.out, "checkpoints")
-    env = envs.make(config.env, **config.env_overrides())
+    env = envs.make(config.env)
     demos = resolve_demos(config, env.observation_size, env.action_size) if config.uses_demos else None
     saved_config = os.path.join(out, "config.json")
     with open(saved_config + ".tmp", "w") as f:
@@ -434,7 +434,7 @@ def _train(args, config, group: int, interrupts: _Interrupts, on_eval=None) -> D
     saver = loop.Checkpointer(ckpt_dir, every=args.checkpoint_every, save_fn=interrupts.save)
     try:
         program = loop.start(trainer, keys, parallel.replicate(config.hparams(), mesh),
-                             eval_batch=group, checkpointer=saver, resume=args.resume,
+                             num_evals=config.num_evals, eval_batch=group, checkpointer=saver, resume=args.resume,
                              place=lambda s: parallel.place_state(s, mesh, args.shard),
                              report=lambda message: print(message, file=sys.stderr))
     except checkpoint.CheckpointError as error:

@@ -13,7 +13,6 @@ message that names the field and the fix.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 from typing import Any, Dict, Tuple
 
@@ -29,6 +28,10 @@ ADVANTAGE_ESTIMATORS = ("gae", "brax")
 ENTROPY_ESTIMATORS = ("rollout", "resample")
 DEMO_INPUTS = ("state_action", "state")
 QUALITY_BUFFERS = ("ring", "reservoir")
+# Settings earlier versions had, at the value that meant "off": a config.json that has one
+# at that value loads without it; any other value is refused by name.
+REMOVED = {"bonus_in_rollout": False, "detector_unroll": False, "solver_iterations": 0,
+           "ls_iterations": 0}
 
 
 @struct.dataclass
@@ -59,10 +62,6 @@ class TrainConfig:
     seed: int = 0
     total_steps: int = 2_000_000
     episode_length: int = 0  # 0: the task's own
-    # MJX solver of the Brax tasks (opt.iterations, opt.ls_iterations); 0: the model's own.
-    # A change alters the physics: see experiments/results/bench_train.md before using one.
-    solver_iterations: int = 0
-    ls_iterations: int = 0
     # PPO batch, in Brax's terms: each update collects
     # batch_size * num_minibatches / num_envs unrolls of unroll_length steps from num_envs envs.
     num_envs: int = 64
@@ -114,15 +113,6 @@ class TrainConfig:
     quality_buffer: str = "ring"  # D_q: "ring" (the latest next-states) or "reservoir" (all)
     keep_warmup_rows: bool = True  # keep the initial policy's rows in D_q after its first fit
     normalize_advantages: bool = True  # per minibatch (PPO's usual); false: raw advantages
-    # Where the bonus is scored: in every step of the rollout's scan (true), or once after
-    # it on the whole [U, T, B] batch, one unroll of T*B rows at a time (false, faster on a
-    # GPU: experiments/results/bench_train.md). The state the bonus reads is fixed during a
-    # rollout, so both give the same numbers.
-    bonus_in_rollout: bool = False
-    # Score the detectors with no loops in the compiled score: the forest's trees all at
-    # once with their descents unrolled, and the calibration's search unrolled. Same
-    # numbers up to float rounding; only the cost differs (bench_train's agpo_if_unroll row).
-    detector_unroll: bool = False
     # POfD's discriminator and RND's predictor are trained after each rollout for
     # disc_steps / rnd_steps Adam steps of disc_batch / rnd_batch rows. 0 (the default) trains
     # them as their papers do, alongside the policy: one step per PPO minibatch step
@@ -226,12 +216,6 @@ class TrainConfig:
         for name in ("entropy_cost", "value_cost", "bonus_scale", "extrinsic_scale"):
             if getattr(self, name) < 0:
                 fail(name, f"must be >= 0, got {getattr(self, name)!r}", "Use a non-negative value.")
-        for name in ("solver_iterations", "ls_iterations"):
-            if getattr(self, name) < 0:
-                fail(name, f"must be >= 0, got {getattr(self, name)}", "0 keeps the model's own.")
-            if getattr(self, name) and self.env not in envs.BRAX_TASKS:
-                fail(name, f"applies to the Brax MJX tasks only, not {self.env!r}",
-                     f"Use it with one of: {', '.join(envs.BRAX_TASKS)}.")
         if (self.demos or self.demo_mix) and not self.uses_demos:
             fail("demos" if self.demos else "demo_mix",
                  f"method {self.method!r} learns from no demonstrations",
@@ -285,10 +269,6 @@ class TrainConfig:
                 self.rnd_steps or steps, self.rnd_batch or rows)
 
     @property
-    def num_updates(self) -> int:
-        return self.updates_per_eval * self.num_evals
-
-    @property
     def intrinsic_value_head(self) -> bool:
         return self.method == "rnd" and self.rnd_value_head
 
@@ -302,24 +282,18 @@ class TrainConfig:
     def replace(self, **changes) -> "TrainConfig":
         return dataclasses.replace(self, **changes)
 
-    def env_overrides(self) -> Dict[str, Any]:
-        """Keyword arguments for `envs.make(self.env, ...)`."""
-        out = {}
-        if self.solver_iterations:
-            out["solver_iterations"] = self.solver_iterations
-        if self.ls_iterations:
-            out["ls_iterations"] = self.ls_iterations
-        return out
-
     def to_dict(self) -> Dict[str, Any]:
         return dataclasses.asdict(self)
-
-    def to_json(self) -> str:
-        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
 
     @classmethod
     def from_dict(cls, data: Dict[str, Any]) -> "TrainConfig":
         known = {f.name: f for f in dataclasses.fields(cls)}
+        for name, off in REMOVED.items():
+            if name in data and data[name] != off:
+                raise ValueError(f"this config sets {name}={data[name]!r}, a setting this "
+                                 f"version of agpo_jax no longer has; only {name}={off!r} "
+                                 "(its behaviour now) can be loaded.")
+        data = {k: v for k, v in data.items() if k not in REMOVED}
         unknown = sorted(set(data) - set(known))
         if unknown:
             raise ValueError(f"unknown config field(s): {', '.join(unknown)}. "

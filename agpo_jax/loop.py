@@ -1,10 +1,11 @@
 """The host loop of every run: build the state, restore it, compile, run, evaluate, save.
 
     saver = loop.Checkpointer("runs/x/checkpoints")
-    program = loop.start(trainer, keys, hparams, eval_batch=5, checkpointer=saver)
+    program = loop.start(trainer, keys, hparams, num_evals=config.num_evals, eval_batch=5,
+                         checkpointer=saver)
     ran = loop.run(program, on_eval=print, checkpointer=saver, time_budget=540)
 
-The compiled unit is `trainer.chunks(state, hparams, eval_batch)`: `eval_batch` chunks of
+The compiled unit is `trainer.step(state, hparams, eval_batch)`: `eval_batch` chunks of
 `config.updates_per_eval` updates, then their evals in one batched program, with the
 numbers an eval after each chunk gives (an eval is `episode_length` sequential steps of
 a small batch, so batching them saves wall time on a GPU). `start` restores before it
@@ -117,14 +118,14 @@ def check_batch(eval_batch: int, num_evals: int) -> None:
         raise ValueError(f"eval batch {eval_batch}: give a divisor of num_evals ({num_evals})")
 
 
-def start(trainer, keys, hparams, *, eval_batch: int = 1, in_axes=(0, None),
+def start(trainer, keys, hparams, *, num_evals: int, eval_batch: int = 1, in_axes=(0, None),
           checkpointer: Optional[Checkpointer] = None, resume: bool = True, extras: Any = None,
           place: Callable = lambda state: state, report=None) -> Program:
     """Initialises (or restores, with `resume` and a checkpoint there) the vmapped state
     over `keys`, and compiles the call of `eval_batch` chunks."""
-    check_batch(eval_batch, trainer.config.num_evals)
+    check_batch(eval_batch, num_evals)
     init = jax.vmap(trainer.init, in_axes=in_axes)
-    chunks = jax.vmap(functools.partial(trainer.chunks, batch=eval_batch), in_axes=in_axes)
+    chunks = jax.vmap(functools.partial(trainer.step, batch=eval_batch), in_axes=in_axes)
     t0 = time.time()
     restoring = resume and checkpointer is not None and checkpointer.latest() is not None
     done, meta = 0, {}
@@ -138,7 +139,7 @@ def start(trainer, keys, hparams, *, eval_batch: int = 1, in_axes=(0, None),
     state = place(state)
     call = jax.jit(chunks, donate_argnums=0).lower(state, hparams).compile()
     jax.block_until_ready(state)
-    return Program(call, state, hparams, eval_batch, trainer.config.num_evals, done, meta,
+    return Program(call, state, hparams, eval_batch, num_evals, done, meta,
                    extras, time.time() - t0)
 
 

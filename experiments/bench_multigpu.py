@@ -52,14 +52,14 @@ def measure(env_name, steps, tiny, n_devices, layout, method="agpo-iforest"):
     hparams = parallel.replicate(config.hparams(), mesh)
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
-    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)))
+    chunk = jax.jit(jax.vmap(trainer.step, in_axes=(0, None)))
     t = time.time()
     state = parallel.place_state(init(keys, hparams), mesh, layout)
     compiled = chunk.lower(state, hparams).compile()
     jax.block_until_ready(state)
     compile_s = time.time() - t
     t = time.time()
-    state, metrics = compiled(state, hparams)
+    state, metrics, _ = compiled(state, hparams)
     jax.block_until_ready(metrics)
     elapsed = time.time() - t
     return dict(devices=n_devices, layout=layout, seeds=seeds, envs_per_seed=config.num_envs,

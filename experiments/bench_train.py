@@ -10,11 +10,6 @@ Rows, each in its own subprocess so that its peak GPU memory is its own:
   pieces_ppo, pieces_agpo_if, pieces_agpo_svm (not in the default set)
              each compiled piece of one update timed apart (rollout, bonus update,
              learn = GAE + epochs x minibatches, evaluate), to show where the time goes
-  agpo_if_scan, pieces_agpo_if_scan (not in the default set) agpo_if and its pieces with
-             bonus_in_rollout=true: the bonus scored in every step of the rollout's scan
-             (agpo_if scores it once after each rollout)
-  agpo_if_unroll, agpo_if_scan_unroll (not in the default set) agpo_if, and agpo_if_scan,
-             with detector_unroll=true: scores with no loops in them
   eval_batch (not in the default set) one eval alone, then the preset's config.eval_batch
              evals in one vmapped program (what trainer.train, fig5.py, make_demos.py
              and the CLI's --eval-batch run), each timed once after its compile
@@ -49,7 +44,7 @@ def _peak_memory_mb():
 
 
 SETTINGS = {}  # --set FIELD=VALUE, applied to every row's config; brax_ppo takes the fields
-#               it passes to Brax (batch shape, coefficients, seed), not ours alone (solver, method)
+#               it passes to Brax (batch shape, coefficients, seed), not ours alone (method, bonus)
 
 
 def _config(env, steps, tiny, **changes):
@@ -70,7 +65,7 @@ def row_raw(env_name, steps, tiny):
     from agpo_jax import envs
 
     config = _config(env_name, steps, tiny)
-    env = envs.wrap(envs.make(env_name, **config.env_overrides()), config.episode_length or None)
+    env = envs.wrap(envs.make(env_name), config.episode_length or None)
     n, length = config.num_envs, 100
     state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), n))
 
@@ -93,18 +88,19 @@ def row_raw(env_name, steps, tiny):
 STAND_IN_PAIRS = 20_000  # the size of the paper's default demo set (Table 2)
 
 
-def _build(config):
-    """The trainer; where the task ships no demo pool yet, its demo-using methods get a
+def _build(config, pieces=False):
+    """The trainer (with `pieces`, methods.build_pieces); where the task ships no demo pool yet, its demo-using methods get a
     stand-in set (`STAND_IN_PAIRS` Gaussian states, uniform actions): the detectors' and
     the bonus's cost depends on the number of pairs, not on what they show."""
     import numpy as np
     from agpo_jax import demos as demo_lib
     from agpo_jax import envs
-    from agpo_jax.methods import build
+    from agpo_jax.methods import build, build_pieces
 
-    env = envs.make(config.env, **config.env_overrides())
+    make = build_pieces if pieces else build
+    env = envs.make(config.env)
     if not config.uses_demos or config.demos or os.path.exists(demo_lib.pool_path(config.env)):
-        return build(config, env), ""
+        return make(config, env), ""
     rng = np.random.default_rng(0)
     n, length = STAND_IN_PAIRS, 1000
     obs = rng.normal(size=(n, env.observation_size)).astype(np.float32)
@@ -112,31 +108,31 @@ def _build(config):
     stand_in = demo_lib.from_trajectories(
         np.split(obs, n // length), np.split(actions, n // length),
         [k % 4 for k in range(n // length)], [0.0] * (n // length), dict(env=config.env))
-    return build(config, env, stand_in), f"stand-in demos ({n:,} random pairs: no pool ships)"
+    return make(config, env, stand_in), f"stand-in demos ({n:,} random pairs: no pool ships)"
 
 
-def row_ours(env_name, steps, tiny, method, detector="iforest", seeds=1, changes=()):
+def row_ours(env_name, steps, tiny, method, detector="iforest", seeds=1):
     import jax
 
-    config = _config(env_name, steps, tiny, method=method, detector=detector, **dict(changes))
+    config = _config(env_name, steps, tiny, method=method, detector=detector)
     trainer, demo_note = _build(config)
     _stage(f"{method}/{detector} x {seeds} seed(s): trainer built")
     keys = jax.random.split(jax.random.PRNGKey(0), seeds)
     hparams = config.hparams()
     init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
-    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)))
+    chunk = jax.jit(jax.vmap(trainer.step, in_axes=(0, None)))
     t = time.time()
     state = jax.block_until_ready(init(keys, hparams))
     compiled = chunk.lower(state, hparams).compile()
     compile_time = time.time() - t
     t = time.time()
-    state, metrics = compiled(state, hparams)
+    state, metrics, snapshots = compiled(state, hparams)
     jax.block_until_ready(metrics)
     elapsed = time.time() - t
     # The chunk ends with one eval; Brax's training/sps leaves its evals out, so time the
     # eval alone too and report the training rate without it.
     _stage(f"chunk done in {elapsed:.1f} s after a {compile_time:.1f} s compile")
-    eval_s = _time_once(jax.jit(jax.vmap(trainer.pieces["evaluate"])), state)
+    eval_s = _time_once(jax.jit(jax.vmap(jax.vmap(trainer.evaluate))), snapshots)
     _stage(f"eval alone {eval_s:.1f} s")
     steps = seeds * config.steps_per_eval
     return {"steps_per_s": steps / elapsed, "compile_s": compile_time,
@@ -172,7 +168,7 @@ def _best_time(fn, repeats=3):
     return best
 
 
-def row_pieces(env_name, steps, tiny, method, detector="iforest", changes=()):
+def row_pieces(env_name, steps, tiny, method, detector="iforest"):
     """Seconds per update of each piece of the trainer, compiled and timed apart.
 
     The bonus update's cost is averaged over `refit_every` updates (one refit per
@@ -180,11 +176,13 @@ def row_pieces(env_name, steps, tiny, method, detector="iforest", changes=()):
     import jax
     import jax.numpy as jnp
 
-    config = _config(env_name, steps, tiny, method=method, detector=detector, **dict(changes))
-    trainer, demo_note = _build(config)
+    config = _config(env_name, steps, tiny, method=method, detector=detector)
+    trainer, _ = _build(config)
+    parts, demo_note = _build(config, pieces=True)
     hparams = config.hparams()
     state = jax.block_until_ready(jax.jit(trainer.init)(jax.random.PRNGKey(0), hparams))
-    pieces = {name: jax.jit(fn) for name, fn in trainer.pieces.items()}
+    pieces = {name: jax.jit(parts[name]) for name in ("rollout", "bonus_update", "learn",
+                                                       "evaluate")}
     data = jax.block_until_ready(pieces["rollout"](state))
     seconds = {"rollout": _best_time(lambda: pieces["rollout"](state)),
                "learn": _best_time(lambda: pieces["learn"](state, data, hparams))}
@@ -208,7 +206,8 @@ def row_eval_batch(env_name, steps, tiny):
     import jax.numpy as jnp
     from agpo_jax.config import TrainConfig
     from agpo_jax.presets import preset
-    from agpo_jax.trainer import EvalSnapshot
+    from agpo_jax import envs
+    from agpo_jax.trainer import EvalSnapshot, episode_length
 
     config = _config(env_name, steps, tiny, method="ppo")
     batch = TrainConfig(**{**preset(env_name), "env": env_name, "num_envs": config.num_envs,
@@ -223,7 +222,7 @@ def row_eval_batch(env_name, steps, tiny):
     _stage(f"one eval {one_s:.1f} s")
     batch_s = _time_once(jax.jit(jax.vmap(trainer.evaluate)), many)
     _stage(f"{batch} evals batched {batch_s:.1f} s")
-    steps_per_eval = config.num_eval_envs * trainer.episode_length
+    steps_per_eval = config.num_eval_envs * episode_length(config, envs.make(env_name))
     return {"steps_per_s": batch * steps_per_eval / batch_s, "compile_s": None,
             "envs": batch * config.num_eval_envs, "seeds": 1, "eval_batch": batch,
             "eval_s_one": one_s, "eval_s_batch": batch_s,
@@ -253,9 +252,6 @@ def row_brax(env_name, steps, tiny):
             "envs": config.num_envs, "seeds": 1, "eval_return": float(last.get("eval/episode_reward", 0))}
 
 
-_IN_SCAN = (("bonus_in_rollout", True),)
-_UNROLLED = (("detector_unroll", True),)
-
 # row name -> (function, extra arguments after (env_name, steps, tiny))
 _ROW_FUNCTIONS = {
     "raw": (row_raw, ()), "brax_ppo": (row_brax, ()),
@@ -263,13 +259,6 @@ _ROW_FUNCTIONS = {
     "agpo_svm": (row_ours, ("agpo", "ocsvm")), "agpo_if_5": (row_ours, ("agpo", "iforest", 5)),
     "pieces_ppo": (row_pieces, ("ppo",)), "pieces_agpo_if": (row_pieces, ("agpo", "iforest")),
     "pieces_agpo_svm": (row_pieces, ("agpo", "ocsvm")), "eval_batch": (row_eval_batch, ()),
-    # The bonus scored in every step of the rollout's scan instead of once after it,
-    # and the detectors' scores with their loops unrolled
-    # (config.detector_unroll).
-    "agpo_if_scan": (row_ours, ("agpo", "iforest", 1, _IN_SCAN)),
-    "pieces_agpo_if_scan": (row_pieces, ("agpo", "iforest", _IN_SCAN)),
-    "agpo_if_unroll": (row_ours, ("agpo", "iforest", 1, _UNROLLED)),
-    "agpo_if_scan_unroll": (row_ours, ("agpo", "iforest", 1, _IN_SCAN + _UNROLLED)),
 }
 
 

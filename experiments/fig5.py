@@ -95,7 +95,7 @@ def programs(config, seeds, betas=None):
 
 
 def cell_memory(task, method, seeds, steps, overrides, betas=None):
-    """Device memory of the cell's program (agpo_jax.loop's call of `chunks`), from XLA's
+    """Device memory of the cell's program (agpo_jax.loop's call of `trainer.step`), from XLA's
     compiled memory analysis, without running it: bytes of the arguments (the train
     state), the outputs and the temporaries. A lower bound on a cell's process (the CUDA
     context, the init program and the allocator's slack come on top)."""
@@ -107,7 +107,7 @@ def cell_memory(task, method, seeds, steps, overrides, betas=None):
     trainer = build(config)
     keys, hparams, in_axes = programs(config, seeds, betas)
     state = jax.eval_shape(jax.vmap(trainer.init, in_axes=in_axes), keys, hparams)
-    call = jax.vmap(functools.partial(trainer.chunks, batch=config.eval_batch), in_axes=in_axes)
+    call = jax.vmap(functools.partial(trainer.step, batch=config.eval_batch), in_axes=in_axes)
     analysis = jax.jit(call).lower(state, hparams).compile().memory_analysis()
     return dict(argument_bytes=int(analysis.argument_size_in_bytes),
                 output_bytes=int(analysis.output_size_in_bytes),
@@ -136,8 +136,8 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     trainer = build(config)
     keys, hparams, in_axes = programs(config, seeds, betas)
     saver = loop.Checkpointer(progress_dir, env_states=False, compact=True) if progress_dir else None
-    program = loop.start(trainer, keys, hparams, eval_batch=batch, in_axes=in_axes,
-                         checkpointer=saver)
+    program = loop.start(trainer, keys, hparams, num_evals=config.num_evals, eval_batch=batch,
+                         in_axes=in_axes, checkpointer=saver)
     cell = program.meta.get("cell", dict(rows=[], diagnostics=[], compile_s=0.0, calls=0))
     cell["calls"] += 1
     cell["compile_s"] += program.compile_s

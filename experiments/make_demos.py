@@ -90,8 +90,8 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
     kept = jax.tree.map(lambda x: np.zeros((config.num_evals,) + x.shape, x.dtype),
                         (shapes.params["policy"], shapes.obs_stats))
     saver = loop.Checkpointer(progress_path, env_states=False)
-    program = loop.start(trainer, keys, hparams, eval_batch=batch, checkpointer=saver,
-                         extras=kept)
+    program = loop.start(trainer, keys, hparams, num_evals=config.num_evals, eval_batch=batch,
+                         checkpointer=saver, extras=kept)
     kept = jax.tree.map(np.array, program.extras)  # writable host copies
     meta = program.meta.get("demos", dict(rows=[], compile_s=program.compile_s))
     if program.done:
@@ -187,7 +187,7 @@ def main(argv=None):
 
     device = str(jax.devices()[0].device_kind)
     log(f"make_demos {task} on {device}, {datetime.date.today().isoformat()}, commit {commit()}")
-    env = envs.make(task, **config.env_overrides())
+    env = envs.make(task)
     snapshots, rows, compile_s, train_s, status = train_snapshots(
         config, env, args.seeds, log, args.time_budget, t_start,
         os.path.join(args.out, f"{task}_progress"), args.eval_batch)

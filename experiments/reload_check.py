@@ -34,7 +34,7 @@ def check_task(task: str, episodes: int, seed: int) -> dict:
     path = demos.sources_path(task)
     header = policies.read_header(path)
     config = TrainConfig(**{**preset(task), "env": task, "method": "ppo"})
-    env = envs.make(task, **config.env_overrides())
+    env = envs.make(task)
     episode_length = config.episode_length or env.episode_length
     collector = collect.make_collector(env, policies.policy_act(header), episodes, episode_length)
     t = time.time()

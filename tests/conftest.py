@@ -94,8 +94,3 @@ def anomaly_datasets():
     x = (x[keep] - x[keep].mean(0)) / x[keep].std(0)
     sets.append(("wine", x, (y[keep] != 1).astype(float)))
     return [(n, a.astype(np.float32), b) for n, a, b in sets]
-
-
-def compiled_loops(fn, *args) -> int:
-    """The number of while loops XLA compiles fn(*args) into, nested ones included."""
-    return jax.jit(fn).lower(*args).compile().as_text().count(" while(")

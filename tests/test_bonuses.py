@@ -10,7 +10,6 @@ from agpo_jax.config import TrainConfig
 from agpo_jax.demos import resolve_demos
 from agpo_jax.trainer import bc
 from agpo_jax.nn import networks
-from conftest import compiled_loops
 
 OBS, ACT = 2, 2
 
@@ -46,28 +45,6 @@ def test_agpo_shapes_ranges_and_demo_preference(demos, detector):
     random_anomaly = np.asarray(score_standardized(det, state.demo_detector,
                                                    jnp.asarray(random_pairs, jnp.float32)))
     assert demo_anomaly.mean() < random_anomaly.mean() - 0.1
-
-
-@pytest.mark.parametrize("detector", ["iforest", "ocsvm"])
-def test_agpo_bonus_with_unrolled_detectors_is_the_same_and_loop_free(demos, detector):
-    """detector_unroll changes the cost of scoring, never the bonus; its compiled
-    compute (both detectors, both calibration searches) holds no loop."""
-    base = dict(detector=detector, n_trees=30, ocsvm_samples=128, buffer_size=512,
-                buffer_insert=64)
-    batch = random_batch(jax.random.PRNGKey(3), (256,))
-    bonuses, loops = [], []
-    for unroll in (False, True):
-        bonus = make_agpo_bonus(TrainConfig(**base, detector_unroll=unroll), demos.pairs(), OBS)
-        state = bonus.warmup(jax.random.PRNGKey(1), bonus.init(jax.random.PRNGKey(0)),
-                             random_batch(jax.random.PRNGKey(2)))
-        loops.append(compiled_loops(bonus.compute, state, batch.obs, batch.action, batch.next_obs))
-        bonuses.append(np.asarray(bonus.compute(state, batch.obs, batch.action, batch.next_obs)))
-    assert np.std(bonuses[0]) > 0.01
-    # Float rounding of the trees' mean may move a score past a calibration quantile it
-    # ties with (one step of 1/1024); allow that for a few rows, nothing more.
-    gap = np.abs(bonuses[1] - bonuses[0])
-    assert np.mean(gap > 1e-5) <= 0.02 and gap.max() < 0.01
-    assert loops[0] > 0 and loops[1] == 0
 
 
 def test_agpo_refits_quality_detector_only_on_refit_steps(demos):

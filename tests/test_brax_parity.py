@@ -15,7 +15,7 @@ import pytest
 from agpo_jax.config import TrainConfig
 from agpo_jax.envs.base import Env, State
 from agpo_jax.nn import normalizer
-from agpo_jax.trainer.ppo import Transition, make_train
+from agpo_jax.trainer import Transition, make_train, pieces
 
 OBS, ACT, T, B = 4, 2, 6, 8
 
@@ -84,7 +84,7 @@ def _losses(terminate, estimator="brax", per_minibatch=True):
     # Statistics that do not clip (ours clips normalised obs at 10; Brax's does not).
     stats = normalizer.from_data(jnp.concatenate([data.obs, data.next_obs]))
     state = state.replace(obs_stats=stats)
-    _, _, ours = jax.jit(trainer.pieces["learn"])(state, data, hparams)
+    _, _, ours = jax.jit(pieces(config, Drift())["learn"])(state, data, hparams)
 
     networks = brax_networks.make_ppo_networks(
         OBS, ACT, preprocess_observations_fn=running_statistics.normalize,
@@ -162,14 +162,14 @@ def test_entropy_estimator_in_the_update(estimator):
                          unroll_length=T, update_epochs=1, entropy_cost=0.1,
                          entropy_estimator=estimator, num_evals=1, num_eval_envs=2,
                          total_steps=2 * B * T, policy_hidden=(16,), value_hidden=(16,))
-    trainer = make_train(config, Drift())
+    trainer, parts = make_train(config, Drift()), pieces(config, Drift())
     hparams = config.hparams()
     state = trainer.init(jax.random.PRNGKey(0), hparams)
-    data = trainer.pieces["rollout"](state)
+    data = parts["rollout"](state)
     data = data._replace(raw_action=jnp.full_like(data.raw_action, 6.0))
-    _, _, metrics = trainer.pieces["learn"](state, data, hparams)
-    logits = trainer.policy_apply(state.params["policy"],
-                                  normalizer.normalize(state.obs_stats, data.obs))
+    _, _, metrics = parts["learn"](state, data, hparams)
+    logits = parts["policy_apply"](state.params["policy"],
+                                   normalizer.normalize(state.obs_stats, data.obs))
     at_rollout = float(jnp.mean(networks.entropy(logits, data.raw_action)))
     fresh = networks.sample_raw(jax.random.PRNGKey(9), logits)
     at_samples = float(jnp.mean(networks.entropy(logits, fresh)))

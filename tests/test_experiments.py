@@ -34,12 +34,12 @@ def test_fig5_records_a_cell_then_skips_it(tmp_path, capsys):
 def test_bench_train_tiny_runs(tmp_path):
     out = tmp_path / "bench.md"
     proc = subprocess.run([sys.executable, os.path.join(ROOT, "experiments", "bench_train.py"),
-                           "--tiny", "--rows", "raw,agpo_if_5,pieces_agpo_if_scan,eval_batch",
+                           "--tiny", "--rows", "raw,agpo_if_5,pieces_agpo_if,eval_batch",
                            "--out", str(out)],
                           capture_output=True, text=True, timeout=900, cwd=ROOT)
     assert proc.returncode == 0, proc.stderr[-2000:]
     table = out.read_text()
-    for row in ("raw", "agpo_if_5", "pieces_agpo_if_scan", "eval_batch"):
+    for row in ("raw", "agpo_if_5", "pieces_agpo_if", "eval_batch"):
         assert f"| {row} |" in table
     assert "batched" in table  # the eval_batch row's note
     assert "failed" not in table
@@ -216,7 +216,7 @@ def test_fig5_cell_resumes_across_calls(tmp_path):
 
 
 def test_fig5_batched_evals_match_evaluating_after_each_chunk(tmp_path):
-    """Evals run three at a time give the numbers of trainer.chunk after each chunk."""
+    """Evals run three at a time give the numbers of an eval after each chunk."""
     import jax
     import numpy as np
     import fig5
@@ -236,9 +236,10 @@ def test_fig5_batched_evals_match_evaluating_after_each_chunk(tmp_path):
     hparams = config.hparams()
     state = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))(
         jax.random.split(jax.random.PRNGKey(config.seed), 2), hparams)
-    chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)))
+    chunk = jax.jit(jax.vmap(trainer.step, in_axes=(0, None)))
     for i in range(3):
-        state, metrics = chunk(state, hparams)
+        state, metrics, _ = chunk(state, hparams)
+        metrics = jax.tree.map(lambda x: x[:, 0], metrics)
         assert record["steps"][i] == int(metrics["env_steps"][0])
         np.testing.assert_allclose(record["task_return"][i], metrics["eval/task_return"],
                                    rtol=1e-5, atol=1e-6)

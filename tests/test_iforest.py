@@ -7,7 +7,7 @@ from sklearn.ensemble import IsolationForest
 from sklearn.metrics import roc_auc_score
 
 from agpo_jax.detectors import iforest
-from conftest import anomaly_datasets, compiled_loops
+from conftest import anomaly_datasets
 
 SEEDS = 5
 
@@ -111,33 +111,19 @@ def test_jit_vmap_scan_agree():
     np.testing.assert_allclose(np.asarray(scanned[1]), np.asarray(vmapped[1][:5]), rtol=1e-6)
 
 
-def test_unrolled_score_equals_looped_score_and_holds_no_loop():
-    x = jax.random.normal(jax.random.PRNGKey(0), (400, 4))
-    params = iforest.fit(jax.random.PRNGKey(1), x, n_trees=60)  # more than one tree_batch
-    queries = jax.random.normal(jax.random.PRNGKey(2), (3, 70, 4)) * 2.0
-    looped = iforest.score(params, queries)
-    unrolled = iforest.score(params, queries, unroll=True)
-    assert unrolled.shape == (3, 70)
-    assert float(jnp.std(looped)) > 0.01  # the scores are not all alike
-    np.testing.assert_allclose(np.asarray(unrolled), np.asarray(looped), rtol=1e-6)
-    assert compiled_loops(lambda p, q: iforest.score(p, q), params, queries) > 0
-    assert compiled_loops(lambda p, q: iforest.score(p, q, unroll=True), params, queries) == 0
-
-
-def test_make_binds_unroll_to_the_score_and_names_a_bad_value():
+def test_make_binds_fit_settings_and_names_an_unknown_detector():
     from agpo_jax import detectors
 
     x = jax.random.normal(jax.random.PRNGKey(0), (200, 3))
-    det = detectors.make("iforest", unroll=True, n_trees=10)
-    assert det.unroll and not detectors.make("iforest", n_trees=10).unroll
+    det = detectors.make("iforest", n_trees=10)
     params = det.fit(jax.random.PRNGKey(1), x)
-    assert compiled_loops(det.score, params, x) == 0
+    assert params.feature.shape[0] == 10
     np.testing.assert_allclose(np.asarray(det.score(params, x)),
                                np.asarray(iforest.score(params, x)), rtol=1e-6)
-    svm = detectors.make("ocsvm", unroll=True, max_samples=64)  # no loop to unroll: fit settings only
-    assert svm.unroll and svm.score(svm.fit(jax.random.PRNGKey(1), x), x).shape == (200,)
-    with pytest.raises(ValueError, match="unroll must be True or False"):
-        detectors.make("iforest", unroll="yes")
+    svm = detectors.make("ocsvm", max_samples=64)
+    assert svm.score(svm.fit(jax.random.PRNGKey(1), x), x).shape == (200,)
+    with pytest.raises(ValueError, match="unknown detector 'lof'"):
+        detectors.make("lof")
 
 
 def test_score_keeps_leading_shape():

@@ -25,7 +25,7 @@ config = TrainConfig(env="maze", method="ppo", num_envs=16, batch_size=16, num_m
 trainer = make_train(config, envs.make("maze"))
 hp = config.hparams()
 init = jax.jit(jax.vmap(trainer.init, in_axes=(0, None)))
-chunk = jax.jit(jax.vmap(trainer.chunk, in_axes=(0, None)))
+chunk = jax.jit(jax.vmap(lambda s, h: trainer.step(s, h)[:2], in_axes=(0, None)))
 keys = jax.random.split(jax.random.PRNGKey(0), 4)
 
 def run(n_devices, layout, state=None, chunks=2):

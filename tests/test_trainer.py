@@ -6,7 +6,7 @@ import pytest
 from agpo_jax import envs
 from agpo_jax.config import TrainConfig
 from agpo_jax.presets import preset
-from agpo_jax.trainer import make_train
+from agpo_jax.trainer import make_train, pieces
 from agpo_jax.nn import networks, normalizer
 
 SMALL = dict(num_envs=16, batch_size=16, unroll_length=10, num_minibatches=4, update_epochs=2,
@@ -15,6 +15,14 @@ SMALL = dict(num_envs=16, batch_size=16, unroll_length=10, num_minibatches=4, up
 
 def small_config(**overrides):
     return TrainConfig(**{**SMALL, "method": "ppo", "total_steps": 6_400, **overrides})
+
+
+def one_chunk(trainer):
+    """The jitted step of one chunk, its metrics without the [batch] axis."""
+    def chunk(state, hparams):
+        state, metrics, _ = trainer.step(state, hparams)
+        return state, jax.tree.map(lambda x: x[0], metrics)
+    return jax.jit(chunk)
 
 
 def test_value_learns_constant_reward_probe():
@@ -36,7 +44,7 @@ def test_policy_learns_target_action_probe():
                           batch_size=64, num_envs=64, num_minibatches=4)
     trainer = make_train(config, env)
     state, metrics = jax.jit(trainer.train)(jax.random.PRNGKey(0), config.hparams())
-    logits = trainer.policy_apply(state.params["policy"], jnp.array([[1.0], [-1.0]]))
+    logits = pieces(config, env)["policy_apply"](state.params["policy"], jnp.array([[1.0], [-1.0]]))
     np.testing.assert_allclose(np.asarray(networks.mode(logits))[:, 0], [0.5, -0.5], atol=0.1)
     assert float(metrics["eval/episode_return"][-1]) > -0.02
 
@@ -71,7 +79,7 @@ def test_chunks_equal_train_and_hparams_are_traced():
     key = jax.random.PRNGKey(1)
     _, whole = jax.jit(trainer.train)(key, config.hparams())
     state = jax.jit(trainer.init)(key, config.hparams())
-    chunk = jax.jit(trainer.chunk)
+    chunk = one_chunk(trainer)
     for i in range(config.num_evals):
         state, metrics = chunk(state, config.hparams())
         np.testing.assert_allclose(np.asarray(metrics["train/value_loss"]),
@@ -95,7 +103,7 @@ def test_train_batches_its_evals_with_the_numbers_of_chunk():
     key = jax.random.PRNGKey(5)
     _, whole = jax.jit(trainer.train)(key, config.hparams())
     state = jax.jit(trainer.init)(key, config.hparams())
-    chunk = jax.jit(trainer.chunk)
+    chunk = one_chunk(trainer)
     expected = []
     for i in range(config.num_evals):
         state, metrics = chunk(state, config.hparams())
@@ -117,24 +125,25 @@ def test_eval_batch_divides_the_evals_within_the_rollout():
 
 @pytest.mark.parametrize("method, detector", [("agpo", "iforest"), ("agpo", "ocsvm"),
                                              ("pofd", "iforest"), ("rnd", "iforest")])
-def test_bonus_scored_after_the_rollout_equals_the_bonus_scored_in_it(method, detector):
-    # The bonus state is fixed during a rollout, so scoring the whole batch once after it
-    # (bonus_in_rollout=false) must give every step the bonus it gets inside the scan.
-    from agpo_jax.methods import build
-    rollouts = []
-    for in_rollout in (True, False):
-        config = small_config(env="maze", method=method, detector=detector, n_trees=5,
-                              buffer_size=256, buffer_insert=32, ocsvm_samples=32,
-                              unroll_length=5, bonus_in_rollout=in_rollout)
-        trainer = build(config)
-        state = jax.jit(trainer.init)(jax.random.PRNGKey(3), config.hparams())
-        rollouts.append(jax.jit(trainer.pieces["rollout"])(state))
-    inside, after = rollouts
-    assert inside.bonus.shape == (config.unrolls_per_update, 5, 16)
-    assert float(jnp.std(inside.bonus)) > 0  # the probe would pass on constant bonuses
-    np.testing.assert_allclose(np.asarray(after.bonus), np.asarray(inside.bonus),
+def test_rollout_scores_every_step_with_the_bonus_of_its_transition(method, detector):
+    # The rollout scores its [U, T, B] batch after the scan, one unroll of T * B rows at a
+    # time; each step must get what the bonus gives that step's (s, a, s') alone.
+    from agpo_jax.methods import _bonus_and_init
+    config = small_config(env="maze", method=method, detector=detector, n_trees=5,
+                          buffer_size=256, buffer_insert=32, ocsvm_samples=32, unroll_length=5)
+    env = envs.make("maze")
+    bonus, _ = _bonus_and_init(config, env, None)
+    state = jax.jit(make_train(config, env, bonus).init)(jax.random.PRNGKey(3), config.hparams())
+    data = jax.jit(pieces(config, env, bonus)["rollout"])(state)
+    assert data.bonus.shape == (config.unrolls_per_update, 5, 16)
+    assert float(jnp.std(data.bonus)) > 0  # the check would pass on constant bonuses
+    # Step by step, each on its B rows, as a scan inside the rollout would score them.
+    steps = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]),
+                         (data.obs, data.action, data.next_obs))
+    per_step = jax.jit(lambda b, xs: jax.lax.map(lambda x: bonus.compute(b, *x), xs))
+    np.testing.assert_allclose(np.asarray(data.bonus).reshape(-1, 16),
+                               np.asarray(per_step(state.bonus_state, steps)),
                                rtol=1e-5, atol=1e-6)
-    np.testing.assert_array_equal(np.asarray(after.next_obs), np.asarray(inside.next_obs))
 
 
 def test_normalizer_matches_numpy():
@@ -171,17 +180,18 @@ def test_bad_config_is_named(overrides, message):
         small_config(**overrides)
 
 
-def test_solver_settings_are_checked_and_reach_the_brax_model():
-    from agpo_jax import envs
-    from agpo_jax.config import TrainConfig
-    with pytest.raises(ValueError, match="solver_iterations.*Brax MJX tasks only"):
-        TrainConfig(env="maze", solver_iterations=1)
-    with pytest.raises(ValueError, match="ls_iterations.*must be >= 0"):
-        TrainConfig(env="halfcheetah", ls_iterations=-1)
-    config = TrainConfig(env="halfcheetah", solver_iterations=1, ls_iterations=4)
-    env = envs.make(config.env, **config.env_overrides())
-    assert (env.brax_env.sys.opt.iterations, env.brax_env.sys.opt.ls_iterations) == (1, 4)
-    assert envs.make("halfcheetah").brax_env.sys.opt.iterations == 4  # the model's own
+def test_config_json_of_removed_fields_loads_or_is_refused_by_name():
+    # A config.json of an earlier version may hold settings this one no longer has: at
+    # the value whose behaviour is now the only one it loads; at any other it is refused.
+    from agpo_jax.config import REMOVED
+    old = dict(TrainConfig(env="maze").to_dict(), **REMOVED)
+    assert TrainConfig.from_dict(old) == TrainConfig(env="maze")
+    for name, off in REMOVED.items():
+        changed = True if isinstance(off, bool) else 1
+        with pytest.raises(ValueError, match=f"{name}={changed}.*no longer has"):
+            TrainConfig.from_dict(dict(old, **{name: changed}))
+    with pytest.raises(ValueError, match="unknown config field.*bogus"):
+        TrainConfig.from_dict({"bogus": 1})
 
 
 def test_gradient_clipping_is_optional_and_brax_presets_turn_it_off():
@@ -219,9 +229,10 @@ def _one_learn(**overrides):
     """The param leaves after one rollout and one learn step on the maze."""
     config = small_config(env="maze", **overrides)
     trainer = make_train(config, envs.make("maze"))
+    parts = pieces(config, envs.make("maze"))
     state = jax.jit(trainer.init)(jax.random.PRNGKey(4), config.hparams())
-    data = jax.jit(trainer.pieces["rollout"])(state)
-    params, _, _ = jax.jit(trainer.pieces["learn"])(state, data, config.hparams())
+    data = jax.jit(parts["rollout"])(state)
+    params, _, _ = jax.jit(parts["learn"])(state, data, config.hparams())
     return jax.tree.leaves(params)
 
 
@@ -252,8 +263,9 @@ def test_policy_init_scale_sets_the_last_layer_and_is_checked():
     for scale in (0.01, 1.0):
         config = small_config(env="maze", policy_init_scale=scale)
         trainer = make_train(config, envs.make("maze"))
+        policy_apply = pieces(config, envs.make("maze"))["policy_apply"]
         state = jax.jit(trainer.init)(jax.random.PRNGKey(5), config.hparams())
-        spreads.append(float(jnp.std(trainer.policy_apply(state.params["policy"], obs))))
+        spreads.append(float(jnp.std(policy_apply(state.params["policy"], obs))))
     assert 8 < spreads[1] / spreads[0] < 12  # a variance factor: weights scale by sqrt(100)
     with pytest.raises(ValueError, match="policy_init_scale"):
         small_config(policy_init_scale=0.0)

@@ -79,7 +79,7 @@ def make_detector(config) -> detectors.Detector:
         settings = dict(n_trees=config.n_trees, sample_size=config.sample_size)
     else:
         settings = dict(nu=config.ocsvm_nu, max_samples=config.ocsvm_samples)
-    return detectors.make(config.detector, unroll=config.detector_unroll, **settings)
+    return detectors.make(config.detector, **settings)
 
 
 def _masked_stats(x, mask):
@@ -116,8 +116,7 @@ def score_standardized(detector, fitted: Standardized, x) -> jax.Array:
     if fitted.quantiles.shape[0] == 0:
         return raw
     n_valid = jnp.maximum(jnp.isfinite(fitted.quantiles).sum(), 1)
-    below = jnp.searchsorted(fitted.quantiles, raw, side="right",
-                             method="scan_unrolled" if detector.unroll else "scan")
+    below = jnp.searchsorted(fitted.quantiles, raw, side="right", method="scan")
     return below.astype(jnp.float32) / n_valid
 
 

@@ -9,10 +9,9 @@ A `Bonus` is a NamedTuple of pure functions, in the shape of an optax transform:
         Called once with a rollout of the initial policy, before any update
         (Algorithm 1, lines 5-6: A_q's first fit).
     compute(state, obs, action, next_obs) -> bonus [B]
-        Called inside the compiled rollout, on the true next observation (before any
-        auto-reset); `action` is the env action. By default once after the rollout's
-        scan, on each unroll's T * B transitions; with `bonus_in_rollout` at every env
-        step in the scan. `state` is fixed during a rollout, so both give the same bonus.
+        Called inside the compiled program after each rollout's scan, on each unroll's
+        T * B transitions, with the true next observations (before any auto-reset);
+        `action` is the env action. `state` is fixed during a rollout.
     update(key, state, batch, update_index, hparams) -> (state, metrics)
         Called after each rollout, before the PPO epochs. `hparams` are the run's traced
         coefficients (config.HParams), so a vmapped sweep of them reaches the bonus too.

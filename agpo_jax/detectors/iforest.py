@@ -11,12 +11,6 @@ scikit-learn's `IsolationForest` counts it.
     scores = iforest.score(params, x_new) # [M] in (0, 1], higher = more anomalous
 
 The score is s(x) = 2^(-E[h(x)] / c(psi)) (Liu et al. 2008, Eq. 2).
-
-`score(..., unroll=True)` traverses every tree at once with the descent unrolled, so
-the compiled score holds no loop. The numbers are the same up to float rounding of
-the mean; only the cost differs. On a GPU each loop step may cost its own launches
-(JAX's docs call `jnp.searchsorted`'s unrolled method the faster one there); on a CPU
-the loops measured cheaper. bench_train's `agpo_if_unroll` rows measure it on the GPU.
 """
 
 from __future__ import annotations
@@ -32,7 +26,6 @@ from agpo_jax.detectors._checks import prepare
 from agpo_jax.detectors._sampling import draw_subsample
 
 EULER_GAMMA = 0.5772156649015329
-SCORE_OPTIONS = ("unroll",)  # settings `detectors.make` binds to `score` rather than `fit`
 
 
 class IForestParams(NamedTuple):
@@ -161,8 +154,8 @@ def _fit(key, x, valid, *, n_trees: int, sample_size: int) -> IForestParams:
     return IForestParams(feature, threshold, is_leaf, path_length, average_path_length(psi_eff))
 
 
-def _tree_path_length(tree, x, unroll: bool = False):
-    """Path length h(x) [N] for one tree (arrays [nodes]); `unroll` unrolls the descent."""
+def _tree_path_length(tree, x):
+    """Path length h(x) [N] for one tree (arrays [nodes])."""
     feature, threshold, is_leaf, path_length = tree
     depth = int(math.log2(feature.shape[0] + 1)) - 1
     rows = jnp.arange(x.shape[0])
@@ -171,37 +164,29 @@ def _tree_path_length(tree, x, unroll: bool = False):
         go_right = x[rows, feature[node]] > threshold[node]
         return jnp.where(is_leaf[node], node, 2 * node + 1 + go_right.astype(jnp.int32))
 
-    node = jax.lax.fori_loop(0, depth, descend, jnp.zeros(x.shape[0], jnp.int32), unroll=unroll)
+    node = jax.lax.fori_loop(0, depth, descend, jnp.zeros(x.shape[0], jnp.int32))
     return path_length[node]
 
 
-@functools.partial(jax.jit, static_argnames=("tree_batch", "unroll"))
-def mean_path_length(params: IForestParams, x: jax.Array, *, tree_batch: int = 25,
-                     unroll: bool = False) -> jax.Array:
-    """E[h(x)] over the trees, [N].
-
-    `tree_batch` trees are traversed at once, in a loop over the forest. With `unroll`
-    all trees are traversed at once and each descent is unrolled: no loop at all, at
-    the memory of [trees, N] node indices.
-    """
+@functools.partial(jax.jit, static_argnames=("tree_batch",))
+def mean_path_length(params: IForestParams, x: jax.Array, *, tree_batch: int = 25) -> jax.Array:
+    """E[h(x)] over the trees, [N]; `tree_batch` trees are traversed at once, in a loop
+    over the forest."""
     x = jnp.asarray(x, jnp.float32)
     trees = (params.feature, params.threshold, params.is_leaf, params.path_length)
-    if unroll:
-        return jax.vmap(lambda t: _tree_path_length(t, x, unroll=True))(trees).mean(0)
     n_trees = params.feature.shape[0]
     per_tree = jax.lax.map(lambda t: _tree_path_length(t, x), trees,
                            batch_size=min(tree_batch, n_trees))
     return per_tree.mean(0)
 
 
-def score(params: IForestParams, x: jax.Array, *, unroll: bool = False) -> jax.Array:
+def score(params: IForestParams, x: jax.Array) -> jax.Array:
     """Anomaly score s(x) = 2^(-E[h(x)] / c(psi)) in (0, 1], [N]; higher is more anomalous.
 
-    Any leading batch shape is allowed: x [..., F] -> [...]. `unroll`: see
-    `mean_path_length`.
+    Any leading batch shape is allowed: x [..., F] -> [...].
     """
     x = jnp.asarray(x, jnp.float32)
     flat = x.reshape(-1, x.shape[-1])
     c_psi = jnp.maximum(params.c_psi, 1.0)  # psi = 1: every point scores 1
-    s = jnp.exp2(-mean_path_length(params, flat, unroll=unroll) / c_psi)
+    s = jnp.exp2(-mean_path_length(params, flat) / c_psi)
     return s.reshape(x.shape[:-1])

@@ -32,8 +32,6 @@ import jax.numpy as jnp
 from agpo_jax.detectors._checks import prepare
 from agpo_jax.detectors._sampling import draw_subsample
 
-SCORE_OPTIONS = ()  # the score is one kernel product: no loop to unroll
-
 
 class OCSVMParams(NamedTuple):
     """A fitted one-class SVM.

@@ -125,7 +125,7 @@ for _name in ("cartpole_swingup", "cartpole_swingup_sparse", "finger_spin"):
 register("probe_constant", _probe("ConstantReward"))
 register("probe_target", _probe("TargetAction"))
 
-# Brax tasks on the MJX pipeline (they take solver_iterations= and ls_iterations=).
+# Brax tasks on the MJX pipeline.
 BRAX_TASKS = ("halfcheetah", "hopper", "reacher", "swimmer", "walker2d", "halfcheetah_sparse",
               "walker2d_sparse")
 # Tasks that need MJX (slow to compile on CPU); the rest are pure JAX.

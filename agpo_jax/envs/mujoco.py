@@ -48,19 +48,9 @@ def _make_brax_env(name: str, **kwargs):
 class BraxTask(Env):
     """A Brax env as an agpo_jax Env."""
 
-    def __init__(self, name: str, episode_length: int = 1000, solver_iterations: int = 0,
-                 ls_iterations: int = 0, **brax_kwargs):
-        """solver_iterations / ls_iterations: MJX's opt.iterations / opt.ls_iterations
-        (0 keeps the model's own; halfcheetah's are 4 and 50)."""
+    def __init__(self, name: str, episode_length: int = 1000, **brax_kwargs):
         self.name = name
         self.brax_env = _make_brax_env(name, **brax_kwargs)
-        changes = {}
-        if solver_iterations:
-            changes["opt.iterations"] = int(solver_iterations)
-        if ls_iterations:
-            changes["opt.ls_iterations"] = int(ls_iterations)
-        if changes:
-            self.brax_env.sys = self.brax_env.sys.tree_replace(changes)
         # Brax's observation_size runs an eager (slow) reset; the shape alone is enough.
         obs = jax.eval_shape(self.brax_env.reset, jax.random.PRNGKey(0)).obs
         self.observation_size = int(obs.shape[-1])

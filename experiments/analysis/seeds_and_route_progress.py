@@ -10,7 +10,6 @@ import jax, jax.numpy as jnp, numpy as np
 from agpo_jax.config import TrainConfig
 from agpo_jax.methods import build
 from agpo_jax.presets import preset
-from agpo_jax.nn import make_policy_fn
 from agpo_jax.envs.maze import ROUTES, Maze
 
 SEEDS = int(sys.argv[2]) if len(sys.argv) > 2 else 5
@@ -37,7 +36,7 @@ for method in sys.argv[1].split(","):
     state, metrics = jax.jit(jax.vmap(tr.train, in_axes=(0, None)))(keys, config.hparams())
     ret = np.asarray(metrics["eval/task_return"])
     env = Maze()
-    act = make_policy_fn(tr.policy_apply, config.normalize_observations)
+    act = tr.policy
     def roll(params, stats, key):
         pol = act(params, stats)
         def f(s, _):
