@@ -2,6 +2,7 @@
 
     result = agpo_jax.train(agpo_jax.TrainConfig(env="maze"))   # see agpo_jax/api.py
     act = agpo_jax.load_policy(result.run_dir)
+    config = agpo_jax.resolve(dict(env="hopper", seed=1))    # the task's preset under yours
 """
 
 import os as _os
@@ -14,5 +15,6 @@ if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
 
 from agpo_jax.api import TrainResult, load_policy, train
 from agpo_jax.config import TrainConfig
+from agpo_jax.resolve import resolve
 
-__all__ = ["TrainConfig", "TrainResult", "load_policy", "train"]
+__all__ = ["TrainConfig", "TrainResult", "load_policy", "resolve", "train"]

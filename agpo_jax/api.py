@@ -5,13 +5,14 @@
     act = result.policy                 # jittable: obs [..., obs_size] -> action [..., act_size]
     act = agpo_jax.load_policy(result.run_dir)   # the same policy, from the run's checkpoint
 
-`train` is the CLI's run: it writes the run folder (config.json, metrics.csv, checkpoints)
-and can be continued with `python -m agpo_jax.train --out RUN_DIR --resume`.
+`train` runs as the CLI does (agpo_jax/runs.py): it writes the run folder (config.json,
+metrics.csv, checkpoints), which `python -m agpo_jax.train --out RUN_DIR --resume`
+continues. `agpo_jax.resolve(dict(env="hopper", ...))` gives a config with the task's
+preset under the settings given, as the CLI builds it.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import time
@@ -26,7 +27,7 @@ class TrainResult(NamedTuple):
 
 
 def _fail(message: str):
-    """The CLI's checks report through a callback; from Python they raise."""
+    """The run's checks report through a callback; from Python they raise."""
     raise ValueError(message)
 
 
@@ -39,23 +40,21 @@ def _policy_of(trainer, state, seed: int) -> Callable:
 
 def train(config, progress_fn: Optional[Callable[[int, Dict[str, Any]], None]] = None, *,
           seeds: int = 1, out: Optional[str] = None, eval_batch: int = 1) -> TrainResult:
-    """Trains `config` (a TrainConfig, presets not applied) with `seeds` vmapped seeds.
+    """Trains `config` (a TrainConfig as given: see agpo_jax.resolve for the presets) with
+    `seeds` vmapped seeds.
 
     progress_fn(env_steps, metrics) is called after every eval, with namespaced metrics
     ("eval/task_return", "train/entropy", ...) as arrays over seeds."""
-    from agpo_jax import cli
+    from agpo_jax import runs
 
     if seeds < 1:
         raise ValueError(f"seeds must be at least 1, got {seeds}")
     out = out or os.path.join("runs", f"{config.env}_{config.method}_{time.strftime('%Y%m%d-%H%M%S')}")
-    args = argparse.Namespace(out=out, seeds=seeds, resume=False, overwrite=False, devices=1,
-                              shard="env", tensorboard=False, no_plot=True, quiet=True,
-                              checkpoint_every=1, no_checkpoint=False, stop_after=None,
+    options = runs.RunOptions(out=out, seeds=seeds, no_plot=True, quiet=True,
                               eval_batch=eval_batch)
-    group = cli._check_batching(args, config, None, _fail)
-    cli._prepare_out(out, args, _fail)
-    with cli._Interrupts() as interrupts:
-        result = cli._train(args, config, group, interrupts, on_eval=progress_fn)
+    group = runs.prepare(options, config, _fail)
+    with runs.Interrupts() as interrupts:
+        result = runs.train(options, config, group, interrupts, on_eval=progress_fn)
     policy = _policy_of(result["trainer"], result["state"], 0)
     return TrainResult(result["rows"], policy, out, result["state"])
 

@@ -41,12 +41,12 @@ def measure(env_name, steps, tiny, n_devices, layout, method="agpo-iforest"):
     base = _config(env_name, steps, tiny, **method_fields(method))
     if layout == "env":
         scale = n_devices
-        config = base.replace(num_envs=base.num_envs * scale, batch_size=base.batch_size * scale,
-                              buffer_insert=base.buffer_insert * scale)
+        config = base.replace(num_envs=base.ppo.num_envs * scale, batch_size=base.ppo.batch_size * scale,
+                              buffer_insert=base.agpo.buffer_insert * scale)
         seeds = 1
     else:
         config, seeds = base, n_devices
-    parallel.check_layout(n_devices, layout, config.num_envs, seeds)
+    parallel.check_layout(n_devices, layout, config.ppo.num_envs, seeds)
     trainer = build(config)
     mesh = parallel.make_mesh(n_devices)
     hparams = parallel.replicate(config.hparams(), mesh)
@@ -62,7 +62,7 @@ def measure(env_name, steps, tiny, n_devices, layout, method="agpo-iforest"):
     state, metrics, _ = compiled(state, hparams)
     jax.block_until_ready(metrics)
     elapsed = time.time() - t
-    return dict(devices=n_devices, layout=layout, seeds=seeds, envs_per_seed=config.num_envs,
+    return dict(devices=n_devices, layout=layout, seeds=seeds, envs_per_seed=config.ppo.num_envs,
                 steps_per_s=seeds * config.steps_per_eval / elapsed, compile_s=compile_s,
                 wall_s=elapsed)
 

@@ -66,7 +66,7 @@ def row_raw(env_name, steps, tiny):
 
     config = _config(env_name, steps, tiny)
     env = envs.wrap(envs.make(env_name), config.episode_length or None)
-    n, length = config.num_envs, 100
+    n, length = config.ppo.num_envs, 100
     state = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), n))
 
     @jax.jit
@@ -99,7 +99,7 @@ def _build(config, pieces=False):
 
     make = build_pieces if pieces else build
     env = envs.make(config.env)
-    if not config.uses_demos or config.demos or os.path.exists(demo_lib.pool_path(config.env)):
+    if not config.uses_demos or config.demo.demos or os.path.exists(demo_lib.pool_path(config.env)):
         return make(config, env), ""
     rng = np.random.default_rng(0)
     n, length = STAND_IN_PAIRS, 1000
@@ -137,7 +137,7 @@ def row_ours(env_name, steps, tiny, method, detector="iforest", seeds=1):
     steps = seeds * config.steps_per_eval
     return {"steps_per_s": steps / elapsed, "compile_s": compile_time,
             "train_steps_per_s": steps / max(elapsed - eval_s, 1e-9), "eval_s": eval_s,
-            "envs": config.num_envs, "seeds": seeds, "wall_s": elapsed,
+            "envs": config.ppo.num_envs, "seeds": seeds, "wall_s": elapsed,
             "env_steps_per_seed": config.steps_per_eval,
             "eval_return": float(metrics["eval/task_return"].mean()), "demos": demo_note}
 
@@ -186,7 +186,7 @@ def row_pieces(env_name, steps, tiny, method, detector="iforest"):
     data = jax.block_until_ready(pieces["rollout"](state))
     seconds = {"rollout": _best_time(lambda: pieces["rollout"](state)),
                "learn": _best_time(lambda: pieces["learn"](state, data, hparams))}
-    every = config.refit_every
+    every = config.agpo.refit_every
     refit = state.replace(update_step=jnp.asarray(every - 1, jnp.int32))
     insert = state.replace(update_step=jnp.asarray(0, jnp.int32))
     seconds["bonus_update"] = ((every - 1) * _best_time(lambda: pieces["bonus_update"](insert, data, hparams))
@@ -194,7 +194,7 @@ def row_pieces(env_name, steps, tiny, method, detector="iforest"):
     seconds["evaluate"] = _time_once(pieces["evaluate"], state) / config.updates_per_eval  # one eval per chunk
     total = sum(seconds.values())
     return {"steps_per_s": config.steps_per_update / total, "compile_s": None,
-            "envs": config.num_envs, "seeds": 1,
+            "envs": config.ppo.num_envs, "seeds": 1,
             "pieces_ms": {k: round(1e3 * v, 3) for k, v in seconds.items()},
             "pieces_share": {k: round(v / total, 3) for k, v in seconds.items()},
             "demos": demo_note}
@@ -210,7 +210,7 @@ def row_eval_batch(env_name, steps, tiny):
     from agpo_jax.trainer import EvalSnapshot, episode_length
 
     config = _config(env_name, steps, tiny, method="ppo")
-    batch = TrainConfig(**{**preset(env_name), "env": env_name, "num_envs": config.num_envs,
+    batch = TrainConfig(**{**preset(env_name), "env": env_name, "num_envs": config.ppo.num_envs,
                            "num_eval_envs": config.num_eval_envs}).eval_batch
     trainer, _ = _build(config)
     state = jax.block_until_ready(jax.jit(trainer.init)(jax.random.PRNGKey(0), config.hparams()))
@@ -249,7 +249,7 @@ def row_brax(env_name, steps, tiny):
     second_epoch = times[2][1] - times[1][1]
     return {"steps_per_s": sps, "train_steps_per_s": sps,
             "compile_s": max(first_epoch - second_epoch, 0.0) + (times[0][1] - t0),
-            "envs": config.num_envs, "seeds": 1, "eval_return": float(last.get("eval/episode_reward", 0))}
+            "envs": config.ppo.num_envs, "seeds": 1, "eval_return": float(last.get("eval/episode_reward", 0))}
 
 
 # row name -> (function, extra arguments after (env_name, steps, tiny))

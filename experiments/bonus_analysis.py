@@ -183,9 +183,9 @@ def fig4(args):
     demos = demo_lib.resolve_demos(config, q_obs[0].shape[-1], q_actions[0].shape[-1])
     key_d, key_q = jax.random.split(jax.random.PRNGKey(args.seed))
     a_d = fit_standardized(detector, key_d, jnp.asarray(demos.pairs()),
-                           calibrate=config.calibrate_scores)
+                           calibrate=config.agpo.calibrate_scores)
     a_q = fit_standardized(detector, key_q, jnp.asarray(np.concatenate(q_next)),
-                           calibrate=config.calibrate_scores)
+                           calibrate=config.agpo.calibrate_scores)
     pairs = np.concatenate([np.concatenate(obs), np.concatenate(actions)], axis=-1)
     score = jax.jit(lambda fitted, x: score_standardized(detector, fitted, x))
     density = 1.0 - np.asarray(score(a_d, jnp.asarray(pairs)))            # 1 - A_d(s, a)

@@ -45,13 +45,13 @@ def brax_ppo_train(config, num_evals: int, progress_fn):
     env = brax_envs.get_environment(config.env, backend="mjx")
     return brax_ppo.train(
         environment=env, num_timesteps=config.total_steps, num_evals=num_evals,
-        reward_scaling=config.reward_scaling, episode_length=config.episode_length or 1000,
-        normalize_observations=config.normalize_observations, action_repeat=1,
-        unroll_length=config.unroll_length, num_minibatches=config.num_minibatches,
-        num_updates_per_batch=config.update_epochs, discounting=config.discounting,
-        learning_rate=config.learning_rate, entropy_cost=config.entropy_cost,
-        clipping_epsilon=config.clip_epsilon, gae_lambda=config.gae_lambda,
-        num_envs=config.num_envs, batch_size=config.batch_size, seed=config.seed,
+        reward_scaling=config.ppo.reward_scaling, episode_length=config.episode_length or 1000,
+        normalize_observations=config.ppo.normalize_observations, action_repeat=1,
+        unroll_length=config.ppo.unroll_length, num_minibatches=config.ppo.num_minibatches,
+        num_updates_per_batch=config.ppo.update_epochs, discounting=config.ppo.discounting,
+        learning_rate=config.ppo.learning_rate, entropy_cost=config.ppo.entropy_cost,
+        clipping_epsilon=config.ppo.clip_epsilon, gae_lambda=config.ppo.gae_lambda,
+        num_envs=config.ppo.num_envs, batch_size=config.ppo.batch_size, seed=config.seed,
         num_eval_envs=config.num_eval_envs, progress_fn=progress_fn)
 
 

@@ -69,13 +69,10 @@ def progress_folder(path: str) -> str:
 
 def cell_config(task: str, method: str, steps: int, overrides: dict):
     """The cell's TrainConfig: the task's preset, the steps, the overrides, the method."""
-    from agpo_jax.config import METHOD_DEFAULTS, TrainConfig
     from agpo_jax.methods import method_fields
-    from agpo_jax.presets import preset
+    from agpo_jax.resolve import resolve
 
-    fields = method_fields(method)
-    return TrainConfig(**{**preset(task), **METHOD_DEFAULTS.get(fields["method"], {}), "env": task,
-                          "total_steps": steps, **overrides, **fields})
+    return resolve({"env": task, "total_steps": steps, **overrides, **method_fields(method)})
 
 
 def programs(config, seeds, betas=None):
@@ -127,7 +124,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     import numpy as np
 
     from agpo_jax import loop
-    from agpo_jax.cli import DIAGNOSTICS
+    from agpo_jax.runs import DIAGNOSTICS
     from agpo_jax.methods import build
 
     config = cell_config(task, method, steps, overrides)
@@ -173,7 +170,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
         "steps": [r["step"] for r in rows],
         "task_return": [r["task_return"] for r in rows],  # [evals][programs]
         "episode_return": [r["episode_return"] for r in rows],
-        # Training diagnostics of each chunk, {name: [evals][programs]} (agpo_jax.cli.DIAGNOSTICS).
+        # Training diagnostics of each chunk, {name: [evals][programs]} (agpo_jax.runs.DIAGNOSTICS).
         "diagnostics": {k: [chunk.get(k) for chunk in cell["diagnostics"]] for k in DIAGNOSTICS},
         "final_mean": float(final.mean()), "final_std": float(final.std()),
         "compile_s": cell["compile_s"], "train_s": ran.train_s,  # train_s holds the evals
@@ -183,14 +180,14 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
         "date": datetime.date.today().isoformat(),
         "command": "python experiments/fig5.py " + " ".join(sys.argv[1:]),
         "commit": commit(),
-        "config": config.to_dict(),
+        "config": config.flat(),
     }
     if betas:
         record["beta"] = np.repeat(np.asarray(betas), seeds).tolist()  # per program
         finals = final.reshape(len(betas), seeds)
         record["final_by_beta"] = {str(b): dict(mean=float(f.mean()), std=float(f.std()))
                                    for b, f in zip(betas, finals)}
-    path = cell_path(task, method, results, config.demo_mix, ",".join(map(str, betas or [])))
+    path = cell_path(task, method, results, config.demo.demo_mix, ",".join(map(str, betas or [])))
     write_json(path, record)
     if progress_dir:
         shutil.rmtree(progress_dir, ignore_errors=True)

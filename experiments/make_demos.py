@@ -97,7 +97,7 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
     if program.done:
         log(f"resumed from {progress_path} at eval {program.done}; envs reset")
     log(f"compiled in {program.compile_s:.1f} s; {config.num_evals} evals of "
-        f"{config.steps_per_eval:,} steps per seed, {seeds} seeds x {config.num_envs} envs; "
+        f"{config.steps_per_eval:,} steps per seed, {seeds} seeds x {config.ppo.num_envs} envs; "
         f"evals {batch} at a time")
 
     def each_eval(evaluation):
@@ -202,8 +202,8 @@ def main(argv=None):
     eval_returns = np.array([r[2:] for r in rows])
     episode_length = config.episode_length or env.episode_length
     policy_header = dict(env=task, obs_size=env.observation_size, action_size=env.action_size,
-                         policy_hidden=list(config.policy_hidden),
-                         normalize_observations=config.normalize_observations)
+                         policy_hidden=list(config.ppo.policy_hidden),
+                         normalize_observations=config.ppo.normalize_observations)
     act = policies.policy_act(policy_header)
     pick = lambda tree, s: jax.tree.map(lambda x: x[s], tree)
     rescored = None
@@ -276,7 +276,7 @@ def main(argv=None):
     for check in checks:
         log(policies.describe_check(check))
     summary = dict(task=task, device=device, date=header["date"], commit=header["commit"],
-                   command=made_by, config=config.to_dict(),
+                   command=made_by, config=config.flat(),
                    seeds=args.seeds, compile_s=compile_s, train_s=train_s,
                    resumed=status["resumed"], training_complete=status["complete"],
                    env_steps_per_s=args.seeds * rows[-1][0] / max(train_s, 1e-9),

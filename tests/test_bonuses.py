@@ -115,7 +115,7 @@ def test_rnd_bonus_falls_on_often_seen_states():
 
 def test_bc_lowers_its_l2_loss(demos):
     config = TrainConfig(method="ppo_bc", bc_epochs=10)
-    policy = networks.make_policy_network(OBS, ACT, config.policy_hidden)
+    policy = networks.make_policy_network(OBS, ACT, config.ppo.policy_hidden)
     init = bc.make_bc_init(config, policy.apply, demos.obs, demos.action)
     params = policy.init(jax.random.PRNGKey(0))
     from agpo_jax.nn import normalizer
@@ -233,7 +233,7 @@ def test_rnd_trains_a_second_value_head_with_its_papers_coefficients():
     from agpo_jax.methods import build
     args = cli.build_parser().parse_args(["--method", "rnd"])
     config = cli.resolve_config(args)[0]
-    assert (config.bonus_scale, config.extrinsic_scale) == (1.0, 2.0)  # RND's 1 : 2
+    assert (config.bonus_scale, config.rnd.extrinsic_scale) == (1.0, 2.0)  # RND's 1 : 2
     assert cli.resolve_config(cli.build_parser().parse_args(
         ["--method", "rnd", "--bonus-scale", "0.3"]))[0].bonus_scale == 0.3
     config = config.replace(env="probe_constant", num_envs=8, batch_size=8, num_minibatches=2,

@@ -110,7 +110,7 @@ def _losses(terminate, estimator="brax", per_minibatch=True):
         return brax_losses.compute_ppo_loss(
             p, brax_stats, brax_data, jax.random.PRNGKey(2), networks, entropy_cost=0.0,
             discounting=0.9, reward_scaling=2.0, gae_lambda=0.8, clipping_epsilon=0.2,
-            normalize_advantage=True, vf_coefficient=config.value_cost)
+            normalize_advantage=True, vf_coefficient=config.ppo.value_cost)
 
     grads, theirs = jax.grad(loss, has_aux=True)(params)
     norm = lambda tree: float(jnp.sqrt(sum(jnp.sum(g**2) for g in jax.tree.leaves(tree))))
@@ -122,7 +122,7 @@ def test_our_brax_mode_loss_is_braxs(terminate):
     config, ours, theirs, policy_norm, value_norm = _losses(terminate)
     np.testing.assert_allclose(ours["train/policy_loss"], theirs["policy_loss"], rtol=1e-5, atol=1e-6)
     # Brax's v_loss is 0.5 * vf_coefficient * mse; ours logs 0.5 * mse and weighs it by value_cost.
-    np.testing.assert_allclose(config.value_cost * ours["train/value_loss"], theirs["v_loss"],
+    np.testing.assert_allclose(config.ppo.value_cost * ours["train/value_loss"], theirs["v_loss"],
                                rtol=1e-5)
     np.testing.assert_allclose(ours["train/grad_norm_policy"], policy_norm, rtol=1e-4)
     np.testing.assert_allclose(ours["train/grad_norm_value"], value_norm, rtol=1e-4)

@@ -1,3 +1,4 @@
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -84,9 +85,8 @@ def _step_smoke(name, steps=3):
     step = jax.jit(wrapped.step)
     for _ in range(steps):
         state = step(state, jnp.full((2, env.action_size), 0.3))
-    assert state.obs.shape == (2, env.observation_size)
-    assert state.info["final_obs"].shape == (2, env.observation_size)
-    assert state.reward.shape == (2,) and state.metrics["task_reward"].shape == (2,)
+    chex.assert_shape([state.obs, state.info["final_obs"]], (2, env.observation_size))
+    chex.assert_shape([state.reward, state.done, state.metrics["task_reward"]], (2,))
     assert np.all(np.isfinite(np.asarray(state.obs)))
     return state
 

@@ -5,6 +5,7 @@ import os
 import subprocess
 import sys
 
+import chex
 import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -273,10 +274,8 @@ def test_checkpoints_without_env_states_keep_the_rest(tmp_path, monkeypatch):
     assert meta["rows"] == [1, 2]
     np.testing.assert_array_equal(extras["extra"][0], np.arange(3.0))
     for name in ("params", "opt_state", "obs_stats", "bonus_state", "key", "update_step"):
-        for a, b in zip(jax.tree.leaves(getattr(restored, name)), jax.tree.leaves(getattr(state, name))):
-            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    for a, b in zip(jax.tree.leaves(restored.env_state), jax.tree.leaves(fresh.env_state)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))  # envs: the fresh ones
+        chex.assert_trees_all_equal(getattr(restored, name), getattr(state, name), strict=True)
+    chex.assert_trees_all_equal(restored.env_state, fresh.env_state)  # envs: the fresh ones
     with pytest.raises(checkpoint.CheckpointError, match="resume with the same config and seed count"):
         saver.restore(init(jax.random.split(jax.random.PRNGKey(1), 3), config.hparams()),
                       {"extra": [np.zeros(3)]})
@@ -292,8 +291,7 @@ def test_checkpoints_without_env_states_keep_the_rest(tmp_path, monkeypatch):
         np.testing.assert_allclose(a, b, rtol=1e-3, atol=1e-3)
         rounded += not np.array_equal(a, b)
     assert rounded > 0
-    for a, b in zip(jax.tree.leaves(restored.params), jax.tree.leaves(state.params)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    chex.assert_trees_all_equal(restored.params, state.params, strict=True)
 
 
 def test_reload_check_reproduces_the_shipped_cartpole_sources(tmp_path):
@@ -415,6 +413,6 @@ def test_shipped_presets_are_the_sweeps_recorded_choices():
         keys = set().union(*family.values()) | {"batch_size", "num_minibatches", "unroll_length"}
         shipped = TrainConfig(**{**preset(task), "env": task})
         for key in sorted(keys):
-            value = getattr(shipped, key)
+            value = shipped.get(key)
             recorded = rec["config"][key]
             assert (list(value) if isinstance(value, tuple) else value) == recorded, (task, key)

@@ -62,3 +62,12 @@ def test_reusable_layers_stand_alone():
     assert edges.get("nn", set()) == set()
     assert "trainer" not in _reachable(edges, "bonuses")
     assert "trainer" not in _reachable(edges, "demos")
+
+
+def test_the_config_imports_no_registry_and_the_library_no_command_line():
+    edges = import_graph()
+    # The dataclass is the bottom layer: envs and demos are checked by agpo_jax.resolve.
+    assert edges.get("config", set()) == set()
+    assert {"envs", "demos"} <= edges["resolve"]
+    # The Python API and the harnesses' library run through agpo_jax.runs, not the CLI.
+    assert "cli" not in _reachable(edges, "api") and "cli" not in _reachable(edges, "runs")

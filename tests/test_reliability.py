@@ -11,6 +11,7 @@ import subprocess
 import sys
 import time
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -71,12 +72,8 @@ def leaves(out):
 
 
 def assert_same_leaves(a, b):
-    assert len(a) == len(b)
-    for i, (x, y) in enumerate(zip(a, b)):
-        if x is None or y is None:
-            assert x is None and y is None, i
-        else:
-            assert x.dtype == y.dtype and np.array_equal(x, y, equal_nan=True), f"leaf {i} differs"
+    """Leaf by leaf: the same structure, dtypes, shapes and values (NaN equals NaN)."""
+    chex.assert_trees_all_equal(a, b, strict=True)
 
 
 def fails_with(argv, message, capsys, code=2):

@@ -1,3 +1,4 @@
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -32,7 +33,7 @@ def test_value_learns_constant_reward_probe():
     config = small_config(env="probe_constant", total_steps=60_000, discounting=0.9,
                           normalize_observations=False, learning_rate=3e-3)
     state, _ = jax.jit(make_train(config, env).train)(jax.random.PRNGKey(0), config.hparams())
-    value_net = networks.make_value_network(1, config.value_hidden)
+    value_net = networks.make_value_network(1, config.ppo.value_hidden)
     value = float(value_net.apply(state.params["value"], jnp.ones((1, 1)))[0])
     assert value == pytest.approx(1.0 / (1.0 - 0.9), rel=0.1)
 
@@ -135,7 +136,8 @@ def test_rollout_scores_every_step_with_the_bonus_of_its_transition(method, dete
     bonus, _ = _bonus_and_init(config, env, None)
     state = jax.jit(make_train(config, env, bonus).init)(jax.random.PRNGKey(3), config.hparams())
     data = jax.jit(pieces(config, env, bonus)["rollout"])(state)
-    assert data.bonus.shape == (config.unrolls_per_update, 5, 16)
+    chex.assert_shape(data.bonus, (config.unrolls_per_update, 5, 16))
+    chex.assert_trees_all_equal_shapes(data.obs, data.next_obs)
     assert float(jnp.std(data.bonus)) > 0  # the check would pass on constant bonuses
     # Step by step, each on its B rows, as a scan inside the rollout would score them.
     steps = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]),
@@ -176,15 +178,26 @@ def test_log_prob_matches_change_of_variables():
     (dict(adam_eps=0.0), "adam_eps"),
 ])
 def test_bad_config_is_named(overrides, message):
+    # Through the resolve step, as the CLI and the harnesses build a config.
+    from agpo_jax.resolve import resolve
     with pytest.raises(ValueError, match=message):
-        small_config(**overrides)
+        resolve({**SMALL, "method": "ppo", "total_steps": 6_400, **overrides})
+    registry = {"env", "demo_mix"} & set(overrides)  # a TrainConfig alone checks its fields
+    if registry:
+        from agpo_jax.methods import build
+        with pytest.raises(ValueError, match=message):  # named again before anything is built
+            build(small_config(**overrides, **({"method": "agpo"} if "demo_mix" in registry else {})))
+    else:
+        with pytest.raises(ValueError, match=message):
+            small_config(**overrides)
 
 
 def test_config_json_of_removed_fields_loads_or_is_refused_by_name():
-    # A config.json of an earlier version may hold settings this one no longer has: at
-    # the value whose behaviour is now the only one it loads; at any other it is refused.
+    # A config.json of an earlier version is flat and may hold settings this one no
+    # longer has: at the value whose behaviour is now the only one, it loads; at any
+    # other it is refused by name.
     from agpo_jax.config import REMOVED
-    old = dict(TrainConfig(env="maze").to_dict(), **REMOVED)
+    old = dict(TrainConfig(env="maze").flat(), **REMOVED)
     assert TrainConfig.from_dict(old) == TrainConfig(env="maze")
     for name, off in REMOVED.items():
         changed = True if isinstance(off, bool) else 1
@@ -192,6 +205,26 @@ def test_config_json_of_removed_fields_loads_or_is_refused_by_name():
             TrainConfig.from_dict(dict(old, **{name: changed}))
     with pytest.raises(ValueError, match="unknown config field.*bogus"):
         TrainConfig.from_dict({"bogus": 1})
+
+
+def test_config_groups_its_settings_and_round_trips_through_json():
+    import json
+    from agpo_jax.config import FIELDS, GROUPS, TRACED, HParams
+    config = TrainConfig(env="maze", method="rnd", num_envs=32, batch_size=32, n_trees=7,
+                         rnd_embedding=8, bc_epochs=3, demo_mix="", learning_rate=1e-3)
+    assert (config.ppo.num_envs, config.agpo.n_trees, config.rnd.rnd_embedding,
+            config.bc.bc_epochs) == (32, 7, 8, 3)
+    saved = json.loads(json.dumps(config.to_dict()))
+    assert set(GROUPS) <= set(saved) and saved["ppo"]["num_envs"] == 32
+    assert TrainConfig.from_dict(saved) == config
+    assert config.replace(n_trees=9).agpo.n_trees == 9 and config.agpo.n_trees == 7
+    # Each setting has one flat name; the traced ones are HParams' leaves and nothing else.
+    assert set(config.flat()) == set(FIELDS)
+    assert [f for f in HParams.__dataclass_fields__] == list(TRACED)
+    assert float(config.hparams().learning_rate) == pytest.approx(1e-3)
+    assert "learning_rate" in TRACED and "num_envs" not in TRACED
+    with pytest.raises(ValueError, match="config group 'ppo' must be a PPOConfig"):
+        TrainConfig(ppo={"num_envs": 3})
 
 
 def test_gradient_clipping_is_optional_and_brax_presets_turn_it_off():
@@ -215,7 +248,7 @@ def test_mujoco_presets_use_braxs_loss_and_dm_control_presets_ours():
     # The settings with which our PPO reached Brax's halfcheetah reference (ppo_vs_brax.md).
     brax_loss = dict(policy_init_scale=1.0, advantage_estimator="brax", gae_per_minibatch=True,
                      entropy_estimator="resample")
-    defaults = {k: getattr(TrainConfig(), k) for k in brax_loss}
+    defaults = {k: TrainConfig().get(k) for k in brax_loss}
     assert defaults != brax_loss
     for env in ("halfcheetah", "halfcheetah_sparse", "hopper", "walker2d", "walker2d_sparse",
                 "swimmer", "reacher"):
@@ -243,8 +276,7 @@ def test_per_minibatch_advantages_are_brax_s_recompute(estimator):
     single = dict(num_minibatches=1, update_epochs=1, batch_size=16, advantage_estimator=estimator)
     once = _one_learn(**single)
     inside = _one_learn(**single, gae_per_minibatch=True)
-    for a, b in zip(once, inside):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-4, atol=1e-6)
+    chex.assert_trees_all_close(once, inside, rtol=1e-4, atol=1e-6)
     # Several minibatches: later ones see the updated value net, so the runs part.
     parted = zip(_one_learn(), _one_learn(gae_per_minibatch=True))
     assert not all(np.allclose(np.asarray(a), np.asarray(b)) for a, b in parted)

@@ -75,11 +75,11 @@ class AGPOState:
 
 
 def make_detector(config) -> detectors.Detector:
-    if config.detector == "iforest":
-        settings = dict(n_trees=config.n_trees, sample_size=config.sample_size)
+    if config.agpo.detector == "iforest":
+        settings = dict(n_trees=config.agpo.n_trees, sample_size=config.agpo.sample_size)
     else:
-        settings = dict(nu=config.ocsvm_nu, max_samples=config.ocsvm_samples)
-    return detectors.make(config.detector, **settings)
+        settings = dict(nu=config.agpo.ocsvm_nu, max_samples=config.agpo.ocsvm_samples)
+    return detectors.make(config.agpo.detector, **settings)
 
 
 def _masked_stats(x, mask):
@@ -121,7 +121,7 @@ def score_standardized(detector, fitted: Standardized, x) -> jax.Array:
 
 
 def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
-    """AGPO's bonus, with A_d and A_q from `config.detector`.
+    """AGPO's bonus, with A_d and A_q from `config.agpo.detector`.
 
     Args:
         demo_pairs: [N, obs + act] the demonstrations' (s, a) pairs.
@@ -129,12 +129,12 @@ def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
     detector = make_detector(config)
     demo_pairs = jnp.asarray(demo_pairs, jnp.float32)
     action_size = demo_pairs.shape[1] - obs_size
-    calibrate = config.calibrate_scores
-    state_only = config.demo_inputs == "state"
+    calibrate = config.agpo.calibrate_scores
+    state_only = config.agpo.demo_inputs == "state"
     if state_only:
         demo_pairs = demo_pairs[:, :obs_size]
-    weight = (None if state_only or config.demo_action_weight == 1.0 else
-              jnp.r_[jnp.ones(obs_size), jnp.full(action_size, config.demo_action_weight)])
+    weight = (None if state_only or config.agpo.demo_action_weight == 1.0 else
+              jnp.r_[jnp.ones(obs_size), jnp.full(action_size, config.agpo.demo_action_weight)])
 
     def demo_input(obs, action):
         return obs if state_only else jnp.concatenate([obs, action], axis=-1)
@@ -145,14 +145,14 @@ def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
     def refit_due(update_index):
         """Every refit_every updates, or with refit_every_steps, when an update crosses a
         multiple of that many env steps."""
-        if not config.refit_every_steps:
-            return (update_index + 1) % config.refit_every == 0
-        steps, every = config.steps_per_update, config.refit_every_steps
+        if not config.agpo.refit_every_steps:
+            return (update_index + 1) % config.agpo.refit_every == 0
+        steps, every = config.steps_per_update, config.agpo.refit_every_steps
         return (update_index + 1) * steps // every > update_index * steps // every
 
     def init(key):
         key_demo, key_quality = jax.random.split(key)
-        buffer = replay.init(config.buffer_size, obs_size)
+        buffer = replay.init(config.agpo.buffer_size, obs_size)
         return AGPOState(demo_detector=fit_standardized(detector, key_demo, demo_pairs,
                                                         calibrate=calibrate, column_weight=weight),
                          quality_detector=fit_quality(key_quality, replay.insert(buffer, buffer.data[:1])),
@@ -160,20 +160,20 @@ def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
 
     def _insert(key, state, batch):
         next_obs = flatten(batch).next_obs
-        if config.quality_buffer == "ring":
-            return replay.insert_sample(key, state.buffer, next_obs, config.buffer_insert)
+        if config.agpo.quality_buffer == "ring":
+            return replay.insert_sample(key, state.buffer, next_obs, config.agpo.buffer_insert)
         key_rows, key_slots = jax.random.split(key)
-        empty = replay.init(config.buffer_insert, next_obs.shape[-1])
-        offered = replay.insert_sample(key_rows, empty, next_obs, config.buffer_insert)
-        rows = offered.data[:min(next_obs.shape[0], config.buffer_insert)]
+        empty = replay.init(config.agpo.buffer_insert, next_obs.shape[-1])
+        offered = replay.insert_sample(key_rows, empty, next_obs, config.agpo.buffer_insert)
+        rows = offered.data[:min(next_obs.shape[0], config.agpo.buffer_insert)]
         return replay.insert_reservoir(key_slots, state.buffer, rows)
 
     def warmup(key, state, batch):
         key_insert, key_fit = jax.random.split(key)
         buffer = _insert(key_insert, state, batch)
         quality = fit_quality(key_fit, buffer)
-        if not config.keep_warmup_rows:  # Algorithm 1, line 7: D_q starts empty after the fit
-            buffer = replay.init(config.buffer_size, obs_size)
+        if not config.agpo.keep_warmup_rows:  # Algorithm 1, line 7: D_q starts empty after the fit
+            buffer = replay.init(config.agpo.buffer_size, obs_size)
         return state.replace(buffer=buffer, quality_detector=quality, refits=state.refits + 1)
 
     def compute(state, obs, action, next_obs):
@@ -199,7 +199,7 @@ def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
                                lambda: state.quality_detector)
         state = state.replace(buffer=buffer, quality_detector=quality,
                               refits=state.refits + refit.astype(jnp.int32))
-        metrics = {"detector/buffer_fill": buffer.count / config.buffer_size,
+        metrics = {"detector/buffer_fill": buffer.count / config.agpo.buffer_size,
                    "detector/refits": state.refits.astype(jnp.float32), **diagnostics}
         return state, metrics
 

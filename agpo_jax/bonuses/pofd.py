@@ -35,8 +35,8 @@ def make_pofd_bonus(config, demo_pairs: np.ndarray) -> Bonus:
     demo_pairs = jnp.asarray(demo_pairs, jnp.float32)
     mean, std = demo_pairs.mean(0), demo_pairs.std(0)
     std = jnp.where(std > 1e-6, std, 1.0)
-    net = make_mlp(demo_pairs.shape[1], config.disc_hidden, 1)
-    optimizer = optax.adam(config.disc_learning_rate)
+    net = make_mlp(demo_pairs.shape[1], config.pofd.disc_hidden, 1)
+    optimizer = optax.adam(config.pofd.disc_learning_rate)
     steps, rows = config.auxiliary_steps[:2]
 
     def logit(params, pairs):

@@ -36,9 +36,9 @@ class RNDState:
 
 
 def make_rnd_bonus(config, obs_size: int, num_envs: int) -> Bonus:
-    target_net = make_mlp(obs_size, config.rnd_hidden, config.rnd_embedding)
-    predictor_net = make_mlp(obs_size, config.rnd_hidden, config.rnd_embedding)
-    optimizer = optax.adam(config.rnd_learning_rate)
+    target_net = make_mlp(obs_size, config.rnd.rnd_hidden, config.rnd.rnd_embedding)
+    predictor_net = make_mlp(obs_size, config.rnd.rnd_hidden, config.rnd.rnd_embedding)
+    optimizer = optax.adam(config.rnd.rnd_learning_rate)
     steps, rows = config.auxiliary_steps[2:]
 
     def _inputs(state, next_obs):
@@ -65,7 +65,7 @@ def make_rnd_bonus(config, obs_size: int, num_envs: int) -> Bonus:
 
     def update(key, state, batch, update_index, hparams):
         # The running std of the intrinsic return, by the discount of the head that learns it.
-        gamma = hparams.intrinsic_discounting if config.rnd_value_head else hparams.discounting
+        gamma = hparams.intrinsic_discounting if config.rnd.rnd_value_head else hparams.discounting
         # batch leaves are [U, T, B, ...]: walk the U * T steps in time order, per env.
         next_obs = batch.next_obs.reshape((-1,) + batch.next_obs.shape[2:])  # [U*T, B, obs]
         raw = raw_bonus(state, state.predictor, next_obs)                     # [U*T, B]

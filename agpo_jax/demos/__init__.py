@@ -85,12 +85,12 @@ def default_mix(env_name: str) -> tuple:
 
 def resolve_demos(config, obs_size: int, action_size: int) -> Demos:
     """The demo set a config asks for: --demos PATH, else the shipped pool, mixed."""
-    if config.demos:
-        demos = load(config.demos, obs_size, action_size)
-        if config.demo_mix:
-            demos = mix(demos, parse_mix(config.demo_mix), seed=config.seed)
+    if config.demo.demos:
+        demos = load(config.demo.demos, obs_size, action_size)
+        if config.demo.demo_mix:
+            demos = mix(demos, parse_mix(config.demo.demo_mix), seed=config.seed)
         return demos
-    return shipped_set(config.env, config.demo_mix, obs_size, action_size)
+    return shipped_set(config.env, config.demo.demo_mix, obs_size, action_size)
 
 
 __all__ = ["DATA_DIR", "DEFAULT_MIX", "POOL_COUNTS", "TABLE3", "DemoError", "Demos",

@@ -28,10 +28,10 @@ def make_bc_init(config, policy_apply, demo_obs: np.ndarray, demo_actions: np.nd
     demo_obs = jnp.asarray(demo_obs, jnp.float32)
     demo_actions = jnp.asarray(demo_actions, jnp.float32)
     n = demo_obs.shape[0]
-    batch = min(config.bc_batch, n)
+    batch = min(config.bc.bc_batch, n)
     steps_per_epoch = max(1, n // batch)
-    optimizer = optax.adam(config.bc_learning_rate)
-    normalize = config.normalize_observations
+    optimizer = optax.adam(config.bc.bc_learning_rate)
+    normalize = config.ppo.normalize_observations
 
     def policy_init(key, params, obs_stats):
         if normalize:
@@ -51,7 +51,7 @@ def make_bc_init(config, policy_apply, demo_obs: np.ndarray, demo_actions: np.nd
             return (optax.apply_updates(params, updates), opt_state), loss
 
         (params, _), _ = jax.lax.scan(epoch, (params, opt_state),
-                                      jax.random.split(key, config.bc_epochs))
+                                      jax.random.split(key, config.bc.bc_epochs))
         return params, obs_stats
 
     return policy_init

@@ -54,7 +54,7 @@ def make_advantages(config: TrainConfig, value_apply: Callable, normalize: Calla
     sequence_advantages(params, obs_stats, data, final_values, hparams): of [T, b]
         sequences with the current value net, as Brax's loss has them.
     batch_values(params, obs_stats, obs [U, T, B, obs]): V, one unroll at a time."""
-    estimator = ESTIMATORS[config.advantage_estimator]
+    estimator = ESTIMATORS[config.ppo.advantage_estimator]
     two_heads = config.intrinsic_value_head
 
     def batch_values(params, obs_stats, obs):
@@ -96,7 +96,7 @@ def make_learn(config: TrainConfig, nets: losses.LossNetworks, optimizer, normal
     gae_per_minibatch), then update_epochs x num_minibatches steps."""
     advantages, sequence_advantages, batch_values = make_advantages(
         config, nets.value_apply, normalize)
-    num_minibatches, batch_size = config.num_minibatches, config.batch_size
+    num_minibatches, batch_size = config.ppo.num_minibatches, config.ppo.batch_size
 
     def loss(params, obs_stats, batch, adv, targets, hparams, key):
         return losses.ppo_loss(params, nets, normalize(obs_stats, batch.obs), batch.raw_action,
@@ -105,7 +105,7 @@ def make_learn(config: TrainConfig, nets: losses.LossNetworks, optimizer, normal
     def minibatch_step(carry, inputs, obs_stats, hparams):
         params, opt_state = carry
         minibatch, key = inputs
-        if config.gae_per_minibatch:  # Brax's way: the minibatch's sequences, current values
+        if config.ppo.gae_per_minibatch:  # Brax's way: the minibatch's sequences, current values
             batch, final_values = minibatch
             time_major = lambda x: jnp.swapaxes(x, 0, 1)  # [batch, T] <-> [T, batch]
             adv, targets = jax.tree.map(time_major, jax.lax.stop_gradient(sequence_advantages(
@@ -132,10 +132,10 @@ def make_learn(config: TrainConfig, nets: losses.LossNetworks, optimizer, normal
         return jax.lax.scan(step, carry, (shuffled, keys))
 
     def learn(params, opt_state, obs_stats, data, hparams, key):
-        unroll = config.unroll_length
+        unroll = config.ppo.unroll_length
         # [U, T, B, ...] -> sequences [U * B, T, ...], as Brax batches them.
         to_sequences = lambda x: jnp.swapaxes(x, 1, 2).reshape((-1, unroll) + x.shape[3:])
-        if config.gae_per_minibatch:
+        if config.ppo.gae_per_minibatch:
             final_values = batch_values(params, obs_stats, data.next_obs)
             sequences = jax.tree.map(to_sequences, (data, final_values))
         else:
@@ -143,7 +143,7 @@ def make_learn(config: TrainConfig, nets: losses.LossNetworks, optimizer, normal
             sequences = jax.tree.map(to_sequences, (data, adv, targets))
         one_epoch = lambda c, k: epoch(c, k, sequences, obs_stats, hparams)
         (params, opt_state), loss_metrics = jax.lax.scan(
-            one_epoch, (params, opt_state), jax.random.split(key, config.update_epochs))
+            one_epoch, (params, opt_state), jax.random.split(key, config.ppo.update_epochs))
         return params, opt_state, {k: v.mean() for k, v in loss_metrics.items()}
 
     return learn

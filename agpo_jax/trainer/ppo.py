@@ -31,7 +31,7 @@ from agpo_jax.envs import Env, wrap, wrap_eval
 from agpo_jax.nn import make_policy_fn, networks, normalizer
 from agpo_jax.trainer import guard, losses
 from agpo_jax.trainer.learn import make_learn
-from agpo_jax.trainer.rollout import Transition, make_env_step, make_evaluate, make_rollout
+from agpo_jax.trainer.rollout import make_env_step, make_evaluate, make_rollout
 
 
 @struct.dataclass
@@ -93,20 +93,20 @@ def make_parts(config: TrainConfig, env: Env, bonus: Bonus) -> Parts:
     length = episode_length(config, env)
     train_env, eval_env = wrap(env, length), wrap_eval(env, length)
     obs_size, action_size = env.observation_size, env.action_size
-    policy_net = networks.make_policy_network(obs_size, action_size, config.policy_hidden,
-                                             config.policy_init_scale)
+    policy_net = networks.make_policy_network(obs_size, action_size, config.ppo.policy_hidden,
+                                             config.ppo.policy_init_scale)
     heads = 2 if config.intrinsic_value_head else 1
-    value_net = networks.make_value_network(obs_size, config.value_hidden, heads)
-    adam = optax.scale_by_adam(eps=config.adam_eps)
-    optimizer = (optax.chain(optax.clip_by_global_norm(config.max_grad_norm), adam)
-                 if config.max_grad_norm > 0 else adam)
+    value_net = networks.make_value_network(obs_size, config.ppo.value_hidden, heads)
+    adam = optax.scale_by_adam(eps=config.ppo.adam_eps)
+    optimizer = (optax.chain(optax.clip_by_global_norm(config.ppo.max_grad_norm), adam)
+                 if config.ppo.max_grad_norm > 0 else adam)
 
     def normalize(stats, obs):
-        return normalizer.normalize(stats, obs) if config.normalize_observations else obs
+        return normalizer.normalize(stats, obs) if config.ppo.normalize_observations else obs
 
-    make_policy = make_policy_fn(policy_net.apply, config.normalize_observations)
-    nets = losses.LossNetworks(policy_net.apply, value_net.apply, config.entropy_estimator,
-                               config.normalize_advantages)
+    make_policy = make_policy_fn(policy_net.apply, config.ppo.normalize_observations)
+    nets = losses.LossNetworks(policy_net.apply, value_net.apply, config.ppo.entropy_estimator,
+                               config.ppo.normalize_advantages)
     return Parts(policy_net, value_net, optimizer, train_env, normalize, make_policy,
                  rollout=make_rollout(config, train_env, policy_net.apply, bonus, normalize),
                  learn=make_learn(config, nets, optimizer, normalize),
@@ -142,7 +142,7 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
     """
     bonus = bonus or zero_bonus()
     parts = make_parts(config, env, bonus)
-    num_envs, unroll = config.num_envs, config.unroll_length
+    num_envs, unroll = config.ppo.num_envs, config.ppo.unroll_length
 
     def update(state: TrainState, hparams: HParams):
         """Rollout, bonus update, normaliser update, then PPO's epochs x minibatches."""
@@ -154,7 +154,7 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
             key_bonus, state.bonus_state, BonusBatch(data.obs, data.action, data.next_obs,
                                                      data.done), state.update_step, hparams)
         obs_stats = (normalizer.update(state.obs_stats, data.obs)
-                     if config.normalize_observations else state.obs_stats)
+                     if config.ppo.normalize_observations else state.obs_stats)
         params, opt_state, metrics = parts.learn(state.params, state.opt_state, obs_stats, data,
                                                  hparams, key_epochs)
         metrics.update(rollout_metrics)

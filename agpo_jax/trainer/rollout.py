@@ -74,7 +74,7 @@ def make_rollout(config: TrainConfig, train_env, policy_apply: Callable, bonus: 
     """rollout(params, obs_stats, bonus_state, env_state, episodes, key)
     -> (env_state, episodes, Transition [U, T, B], metrics); episodes as in make_env_step."""
     env_step = make_env_step(train_env, policy_apply, normalize)
-    num_envs, unroll = config.num_envs, config.unroll_length
+    num_envs, unroll = config.ppo.num_envs, config.ppo.unroll_length
 
     def score(bonus_state, data):
         """B(s, a, s') of a finished rollout, one unroll's T * B transitions at a time: the
