@@ -4,8 +4,10 @@
     python -m agpo_jax.play runs/maze_agpo_X --episodes 50 --seed 1
     python -m agpo_jax.play runs/maze_agpo_X --picture maze.png     # the maze: paths drawn
     python -m agpo_jax.play runs/halfcheetah_agpo_X --video run.mp4  # MuJoCo tasks (.mp4 .gif .html)
+    python -m agpo_jax.play --source halfcheetah:1 --video s1.gif   # a shipped demonstrator
 
-It loads the run's latest checkpoint (agpo_jax.load_policy), runs `--episodes`
+It loads the run's latest checkpoint (agpo_jax.load_policy), or with `--source TASK:N`
+Source N of the task's shipped demonstrators (agpo_jax.demos.policies), runs `--episodes`
 episodes of the policy's mean action on fresh envs in one jitted scan, and prints the
 task return's mean and std. On the maze `--picture` draws each episode's path over the
 walls, the start and the goal. On the MuJoCo tasks `--video` renders the first episode
@@ -86,7 +88,10 @@ def draw_maze(path: str, env_name: str, observations, alive, returns) -> str:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(prog="python -m agpo_jax.play",
                                      description=__doc__.split("\n\n")[0])
-    parser.add_argument("run_dir")
+    parser.add_argument("run_dir", nargs="?")
+    parser.add_argument("--source", default=None, metavar="TASK:N",
+                        help="instead of a run: Source N (1-4) of a task's shipped "
+                             "demonstrators, e.g. halfcheetah:1")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0, help="the eval episodes' key")
     parser.add_argument("--policy-seed", type=int, default=0, help="which of the run's seeds")
@@ -100,38 +105,75 @@ def main(argv=None) -> None:
     parser.add_argument("--camera", default=None,
                         help="the model's camera for --video (default: 'track' where it has one)")
     args = parser.parse_args(argv)
-    config_path = os.path.join(args.run_dir, "config.json")
-    if not os.path.exists(config_path):
-        parser.exit(2, f"{parser.prog}: error: {config_path} does not exist; give a run folder\n")
+    fail = lambda message: parser.exit(2, f"{parser.prog}: error: {message}\n")
+    if (args.run_dir is None) == (args.source is None):
+        fail("give a run folder or --source TASK:N (one of the two)")
     if args.episodes < 1:
-        parser.exit(2, f"{parser.prog}: error: --episodes must be at least 1\n")
-    with open(config_path) as f:
-        saved = json.load(f)
-    env_name, episode_length = saved["env"], saved.get("episode_length") or None
+        fail("--episodes must be at least 1")
+    if args.source:
+        env_name, episode_length, source = _source_of(args.source, fail)
+    else:
+        env_name, episode_length = _run_of(args.run_dir, fail)
     if args.picture and not env_name.startswith("maze"):
-        parser.exit(2, f"{parser.prog}: error: --picture draws maze runs; {env_name} is not one\n")
+        fail(f"--picture draws maze runs; {env_name} is not one")
     if args.video:
         from agpo_jax import video
         try:
             video.check(args.video, env_name)
         except video.VideoError as error:
-            parser.exit(2, f"{parser.prog}: error: {error}\n")
+            fail(error)
     import jax
 
-    from agpo_jax.api import load_policy
-    from agpo_jax.checkpoint import CheckpointError
-    try:
-        policy = load_policy(args.run_dir, seed=args.policy_seed, step=args.step)
-    except (CheckpointError, ValueError) as error:
-        parser.exit(2, f"{parser.prog}: error: {error}\n")
+    if args.source:
+        from agpo_jax.demos import policies, sources_path
+        policy, whose = policies.load_policy(sources_path(env_name), source - 1).act, f"Source {source}"
+    else:
+        from agpo_jax.api import load_policy
+        from agpo_jax.checkpoint import CheckpointError
+        try:
+            policy = load_policy(args.run_dir, seed=args.policy_seed, step=args.step)
+        except (CheckpointError, ValueError) as error:
+            fail(error)
+        whose = f"seed {args.policy_seed}"
     returns, observations, alive = rollout(env_name, policy, args.episodes,
                                            jax.random.PRNGKey(args.seed), episode_length)
     print(f"{env_name}: return {returns.mean():.2f} ± {returns.std():.2f} over {args.episodes} "
-          f"episodes (seed {args.policy_seed}'s policy, deterministic)")
+          f"episodes ({whose}'s policy, deterministic)")
     if args.picture:
         print(f"paths: {draw_maze(args.picture, env_name, observations, alive, returns)}")
     if args.video:
         print(f"video: {_video(args, env_name, policy, episode_length)}")
+
+
+def _run_of(run_dir: str, fail):
+    """(env name, episode length or None) of a run folder's config.json."""
+    config_path = os.path.join(run_dir, "config.json")
+    if not os.path.exists(config_path):
+        fail(f"{config_path} does not exist; give a run folder")
+    with open(config_path) as f:
+        saved = json.load(f)
+    return saved["env"], saved.get("episode_length") or None
+
+
+def _source_of(text: str, fail):
+    """(env name, None, source number) of --source TASK:N, checked against the shipped files."""
+    from agpo_jax import envs
+    from agpo_jax.demos import policies, sources_path
+
+    task, _, number = text.rpartition(":")
+    if not task or not number.isdigit():
+        fail(f"--source {text}: write it as TASK:N, e.g. halfcheetah:1")
+    try:
+        envs.check_name(task)
+    except envs.EnvError as error:
+        fail(f"--source {text}: {error}")
+    path = sources_path(task)
+    if not os.path.exists(path):
+        fail(f"--source {text}: no demonstrator policies ship for {task}")
+    count = len(policies.read_header(path)["sources"])
+    if not 1 <= int(number) <= count:
+        fail(f"--source {text}: {task} ships Sources 1..{count}")
+    return task, None, int(number)
 
 
 def _video(args, env_name: str, policy, episode_length) -> str:

@@ -127,6 +127,44 @@ def test_play_evaluates_a_run_and_draws_the_maze(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("argv, message", [
+    ([], "give a run folder or --source TASK:N"),
+    (["runs/x", "--source", "halfcheetah:1"], "give a run folder or --source TASK:N"),
+    (["--source", "halfcheetah"], "write it as TASK:N"),
+    (["--source", "atari:1"], "unknown env 'atari'"),
+    (["--source", "maze:1"], "no demonstrator policies ship for maze"),
+    (["--source", "halfcheetah:5"], "halfcheetah ships Sources 1..4"),
+    (["--source", "halfcheetah:1", "--picture", "p.png"], "--picture draws maze runs"),
+])
+def test_play_source_flags_fail_in_one_line(argv, message, capsys):
+    from agpo_jax import play
+    with pytest.raises(SystemExit) as info:
+        play.main(argv)
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_play_source_plays_the_shipped_demonstrator(capsys, monkeypatch):
+    # The episodes themselves are the reload check's (test_experiments); here, that --source
+    # hands play the source's own policy: its action on an observation is the file's.
+    import jax.numpy as jnp
+    from agpo_jax import play
+    from agpo_jax.demos import policies, sources_path
+    seen = {}
+
+    def rollout(env_name, policy, episodes, key, episode_length=None):
+        seen.update(env=env_name, action=np.asarray(policy(jnp.ones((3, 5)))))
+        return np.array([1.0, 3.0]), None, None
+
+    monkeypatch.setattr(play, "rollout", rollout)
+    play.main(["--source", "cartpole_swingup:2", "--episodes", "2"])
+    assert "cartpole_swingup: return 2.00 ± 1.00 over 2 episodes (Source 2's policy" in \
+        capsys.readouterr().out
+    expected = policies.load_policy(sources_path("cartpole_swingup"), 1).act(jnp.ones((3, 5)))
+    assert seen["env"] == "cartpole_swingup" and seen["action"].shape == (3, 1)
+    np.testing.assert_allclose(seen["action"], np.asarray(expected), rtol=1e-6)
+
+
+@pytest.mark.parametrize("argv, message", [
     (["--env", "maze", "--video-every", "1"], "the maze has no 3-D model"),
     (["--env", "brax:ant", "--video-every", "-1"], "--video-every -1: give 0"),
     (["--env", "brax:ant", "--video-every", "0"], "ffmpeg is not on PATH"),  # mp4 by default
