@@ -181,6 +181,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
         "command": "python experiments/fig5.py " + " ".join(sys.argv[1:]),
         "commit": commit(),
         "config": config.flat(),
+        "demos": demos_record(config),
     }
     if betas:
         record["beta"] = np.repeat(np.asarray(betas), seeds).tolist()  # per program
@@ -192,6 +193,18 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     if progress_dir:
         shutil.rmtree(progress_dir, ignore_errors=True)
     return record
+
+
+def demos_record(config):
+    """The demo file a cell learned from, by name and content hash (None for no demos)."""
+    from agpo_jax.demos import DATA_DIR, demo_file, file_sha256
+
+    if not config.uses_demos:
+        return None
+    path = demo_file(config)
+    shipped = os.path.dirname(os.path.abspath(path)) == os.path.abspath(DATA_DIR)
+    return {"file": f"agpo_jax/data/{os.path.basename(path)}" if shipped else path,
+            "sha256": file_sha256(path)}
 
 
 def plot(results):

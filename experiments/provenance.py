@@ -10,8 +10,8 @@ import subprocess
 def commit() -> str:
     """The commit under test: $AGPO_COMMIT when set, else the checkout's short hash.
 
-    The variable wins because the device machine's copy of the tree may hold a stale
-    .git: on 2026-12-15 a run there of commit 1807541 found be29e2d in it."""
+    The variable wins because a copy of the tree on another machine may hold a stale .git,
+    which names another commit than the one whose files it holds."""
     named = os.environ.get("AGPO_COMMIT", "").strip()
     if named:
         return named

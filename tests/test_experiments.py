@@ -27,7 +27,14 @@ def test_fig5_records_a_cell_then_skips_it(tmp_path, capsys):
     assert record["gpu_minutes"] == pytest.approx(
         (record["compile_s"] + record["train_s"]) / 60.0)
     with open(tmp_path / "maze__agpo-iforest.json") as f:
-        assert json.load(f)["config"]["detector"] == "iforest"
+        saved = json.load(f)
+    assert saved["config"]["detector"] == "iforest"
+    # The pool it learned from, by content: results of another pool can be told apart.
+    import hashlib
+    from agpo_jax.demos import pool_path
+    with open(pool_path("maze"), "rb") as f:
+        assert saved["demos"] == {"file": "agpo_jax/data/maze_pool.npz",
+                                  "sha256": hashlib.sha256(f.read()).hexdigest()}
     assert fig5.main(argv) is None and "already recorded" in capsys.readouterr().out
 
 

@@ -83,6 +83,23 @@ def default_mix(env_name: str) -> tuple:
     return tuple(DEFAULT_MIX.get(pool_name(env_name), (5, 5, 5, 5)))
 
 
+def demo_file(config) -> str:
+    """The file a config's demos come from: --demos PATH, else the task's shipped pool."""
+    return config.demo.demos or pool_path(config.env)
+
+
+def file_sha256(path: str) -> str:
+    """The file's content hash: what a result records of the demos it learned from, so that
+    results of different pools are never mixed."""
+    import hashlib
+
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def resolve_demos(config, obs_size: int, action_size: int) -> Demos:
     """The demo set a config asks for: --demos PATH, else the shipped pool, mixed."""
     if config.demo.demos:
@@ -94,6 +111,6 @@ def resolve_demos(config, obs_size: int, action_size: int) -> Demos:
 
 
 __all__ = ["DATA_DIR", "DEFAULT_MIX", "POOL_COUNTS", "TABLE3", "DemoError", "Demos",
-           "default_mix", "from_trajectories", "load", "mix", "parse_mix", "pool_name",
+           "default_mix", "demo_file", "file_sha256", "from_trajectories", "load", "mix", "parse_mix", "pool_name",
            "pool_path", "resolve_demos", "save", "select_trajectories", "shipped_pool",
            "shipped_set", "sources_path", "validate"]
