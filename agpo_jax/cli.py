@@ -7,9 +7,10 @@ demos, on a CPU in a few minutes, and writes everything under runs/.
     python -m agpo_jax.train --out runs/hc --resume          # carry on a killed run
     python -m agpo_jax.train --help                          # every config field
 
-Settings are layered: TrainConfig's defaults, then the task's preset
-(agpo_jax/presets.py), then the flags given. Every field of TrainConfig is a
-flag (`--bonus-scale 0.2`, `--policy-hidden 64,64`).
+Settings are layered by agpo_jax.resolve: TrainConfig's defaults, then the task's
+preset (agpo_jax/presets.py), then the method's, then the flags given. Every setting of
+TrainConfig is a flag (`--bonus-scale 0.2`, `--policy-hidden 64,64`), listed by its group.
+The run itself (the folder, checkpoints, resume) is agpo_jax/runs.py.
 """
 
 from __future__ import annotations
