@@ -111,7 +111,7 @@ def main(argv=None) -> None:
     if args.episodes < 1:
         fail("--episodes must be at least 1")
     if args.source:
-        env_name, episode_length, source = _source_of(args.source, fail)
+        (env_name, source), episode_length = _source_of(args.source, fail), None
     else:
         env_name, episode_length = _run_of(args.run_dir, fail)
     if args.picture and not env_name.startswith("maze"):
@@ -156,7 +156,7 @@ def _run_of(run_dir: str, fail):
 
 
 def _source_of(text: str, fail):
-    """(env name, None, source number) of --source TASK:N, checked against the shipped files."""
+    """(env name, source number) of --source TASK:N, checked against the shipped files."""
     from agpo_jax import envs
     from agpo_jax.demos import policies, sources_path
 
@@ -173,7 +173,7 @@ def _source_of(text: str, fail):
     count = len(policies.read_header(path)["sources"])
     if not 1 <= int(number) <= count:
         fail(f"--source {text}: {task} ships Sources 1..{count}")
-    return task, None, int(number)
+    return task, int(number)
 
 
 def _video(args, env_name: str, policy, episode_length) -> str:

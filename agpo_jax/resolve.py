@@ -25,7 +25,7 @@ def resolve(given: Dict[str, Any]) -> TrainConfig:
     check_env(env)
     method = given.get("method", TrainConfig.method)
     config = TrainConfig(**{**preset(env), **METHOD_DEFAULTS.get(method, {}), **given, "env": env})
-    check_names(config)
+    check_demo_mix(config)
     return config
 
 
@@ -42,6 +42,10 @@ def check_env(env: str) -> None:
 def check_names(config: TrainConfig) -> None:
     """The settings that name something in a registry: the env, and the demo mix."""
     check_env(config.env)
+    check_demo_mix(config)
+
+
+def check_demo_mix(config: TrainConfig) -> None:
     if config.demo.demo_mix:
         from agpo_jax.demos import DemoError, parse_mix
 
