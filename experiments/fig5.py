@@ -192,7 +192,19 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     write_json(path, record)
     if progress_dir:
         shutil.rmtree(progress_dir, ignore_errors=True)
+        _remove_if_empty(os.path.dirname(progress_dir))
     return record
+
+
+def _remove_if_empty(folder: str) -> None:
+    """A finished cell leaves no empty folder of the default progress tree behind."""
+    default_root = os.path.join(ROOT, ".carry", "fig5")
+    while folder.startswith(default_root) and os.path.isdir(folder) and not os.listdir(folder):
+        try:
+            os.rmdir(folder)
+        except OSError:  # another cell just made its folder here
+            return
+        folder = os.path.dirname(folder)
 
 
 def demos_record(config):

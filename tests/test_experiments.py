@@ -36,6 +36,8 @@ def test_fig5_records_a_cell_then_skips_it(tmp_path, capsys):
         assert saved["demos"] == {"file": "agpo_jax/data/maze_pool.npz",
                                   "sha256": hashlib.sha256(f.read()).hexdigest()}
     assert fig5.main(argv) is None and "already recorded" in capsys.readouterr().out
+    # The default progress folder went with the finished cell, empty parents too.
+    assert not os.path.exists(os.path.dirname(fig5.progress_folder(str(tmp_path / "x.json"))))
 
 
 @pytest.mark.slow
