@@ -70,10 +70,13 @@ class PPOConfig:
     # minibatch with the current value net: gae_per_minibatch=true does that.
     advantage_estimator: str = "gae"
     gae_per_minibatch: bool = False
-    # The entropy bonus's one-sample estimate of the squashed policy's entropy, at "rollout"
-    # (the stored raw action: no gradient through the tanh term) or "resample" (a fresh
-    # reparameterised sample in every minibatch, as Brax's loss draws it).
-    entropy_estimator: str = "rollout"
+    # The entropy bonus's one-sample estimate of the squashed policy's entropy, at "resample"
+    # (a fresh reparameterised sample in every minibatch, as Brax's loss draws it) or
+    # "rollout" (the stored raw action). The squashed entropy is bounded (d log 2), so its
+    # gradient stops raising the scale at a finite value; at the stored action the tanh
+    # term gets no gradient and the bonus raises the scale without bound wherever the
+    # reward gives no counter-gradient (experiments/results/entropy.md).
+    entropy_estimator: str = "resample"
     normalize_advantages: bool = True  # per minibatch (PPO's usual); false: raw advantages
     learning_rate: float = traced(3e-4)
     discounting: float = traced(0.99)

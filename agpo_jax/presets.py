@@ -61,9 +61,11 @@ PRESETS: Dict[str, Dict[str, Any]] = {
 # (mujoco_playground/config/dm_control_suite_params.py, brax_ppo_config): unroll 30,
 # 32 minibatches, 16 epochs, discount 0.995 (0.95 for FingerSpin), lr 1e-3, entropy 1e-2,
 # reward scaling 10, 2048 envs, batch 1024; Brax's optimiser as above (it sets no max_grad_norm).
-# These keep our own loss (TrainConfig's defaults), not _BRAX_LOSS: on the CPU cartpole
-# check (this preset scaled to 256 envs, 2 seeds, 5.9M steps) ours reached 430 and Brax's
-# loss 255 (ppo_vs_brax.md), and the shipped cartpole pool was made with ours.
+# These keep our own advantages and init (TrainConfig's defaults), not _BRAX_LOSS: on the
+# CPU cartpole check (this preset scaled to 256 envs, 2 seeds, 5.9M steps) ours reached 430
+# and Brax's loss 255 (ppo_vs_brax.md). That check, the candidates below and the shipped
+# cartpole pool took the entropy at the stored action (entropy_estimator="rollout"), the
+# default then; experiments/results/entropy.md measures what the resampled one changes.
 _PLAYGROUND_DMC = dict(
     num_envs=2048, batch_size=1024, unroll_length=30, num_minibatches=32, update_epochs=16,
     discounting=0.995, learning_rate=1e-3, entropy_cost=1e-2, reward_scaling=10.0,

@@ -54,7 +54,7 @@ LOCOMOTION = {
                       learning_rate=3e-4, discounting=0.99, clip_epsilon=0.2, entropy_cost=0.0,
                       max_grad_norm=0.5, policy_hidden=(256, 256), value_hidden=(256, 256),
                       policy_init_scale=0.01, advantage_estimator="gae",
-                      gae_per_minibatch=False, entropy_estimator="rollout", adam_eps=1e-5),
+                      gae_per_minibatch=False, adam_eps=1e-5),
 }
 FAMILY = {"cartpole_swingup": DMC, "finger_spin": DMC, "hopper": LOCOMOTION,
           "walker2d": LOCOMOTION, "swimmer": LOCOMOTION, "reacher": LOCOMOTION,

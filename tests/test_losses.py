@@ -26,8 +26,9 @@ def setup():
                                                             targets)
 
 
-def loss_and_grad(setup, **coefficients):
+def loss_and_grad(setup, estimator=None, **coefficients):
     nets, params, batch = setup
+    nets = nets._replace(entropy_estimator=estimator) if estimator else nets
     hparams = TrainConfig(**coefficients).hparams()
     fn = lambda p: ppo_loss(p, nets, *batch, hparams, jax.random.PRNGKey(1))
     (loss, metrics), grads = jax.value_and_grad(fn, has_aux=True)(params)
@@ -44,7 +45,11 @@ def test_entropy_term_enters_the_loss_and_its_gradient(setup):
     difference = jax.tree.map(lambda a, b: a - b, grads["policy"], base_grads["policy"])
     size = lambda tree: float(jnp.sqrt(sum(jnp.sum(x ** 2) for x in jax.tree.leaves(tree))))
     assert size(difference) > 0.05 * size(base_grads["policy"])
-    # Descending the entropy term (-c_e H) widens the policy's Gaussian.
+    # At the stored action, descending the entropy term (-c_e H) widens the policy's
+    # Gaussian (the default estimate's pull on the scale is the test below).
+    _, _, base_grads = loss_and_grad(setup, "rollout", entropy_cost=0.0)
+    _, _, grads = loss_and_grad(setup, "rollout", entropy_cost=0.5)
+    difference = jax.tree.map(lambda a, b: a - b, grads["policy"], base_grads["policy"])
     nets, params, batch = setup
     descended = jax.tree.map(lambda p, d: p - 0.1 * d, params["policy"], difference)
     scale = lambda p: float(jnp.mean(jax.nn.softplus(
@@ -77,3 +82,29 @@ def test_raw_advantages_scale_the_policy_gradient(setup):
         assert r == pytest.approx(2.0, rel=1e-3)
     for r in jax.tree.leaves(ratio(policy_grad(True, 2.0), policy_grad(True, 1.0))):
         assert r == pytest.approx(1.0, rel=1e-3)
+
+
+def _entropy_gradient_on_scale(scale: float, estimator: str) -> float:
+    """d(entropy bonus)/d(pre-softplus scale), averaged over 4,096 draws, mean 0, one dim."""
+    raw_scale = jnp.log(jnp.expm1(scale - networks.MIN_SCALE))  # softplus^-1
+    logits = jnp.stack([0.0, raw_scale])[None]
+    keys = jax.random.split(jax.random.PRNGKey(0), 4096)
+    stored = jax.vmap(lambda k: networks.sample_raw(k, logits))(keys)  # the rollout's actions
+
+    def estimate(l, key, raw):
+        at = networks.sample_raw(key, l) if estimator == "resample" else raw
+        return networks.entropy(l, at).sum()
+
+    grads = jax.vmap(jax.grad(estimate), in_axes=(None, 0, 0))(logits, keys, stored)
+    return float(grads[:, 0, 1].mean())
+
+
+def test_the_default_entropy_bonus_leaves_the_scale_bounded():
+    """tanh(N(0, s)) has at most log 2 of entropy, reached at a finite s: the default
+    estimate's gradient lowers a large scale and raises a small one. At the stored action
+    the tanh term gets no gradient, so the bonus raises every scale, without bound."""
+    default = TrainConfig(env="maze").ppo.entropy_estimator
+    assert default == "resample"
+    assert _entropy_gradient_on_scale(20.0, default) < -0.05
+    assert _entropy_gradient_on_scale(0.1, default) > 0.05
+    assert _entropy_gradient_on_scale(20.0, "rollout") > 0.04  # d log(s) / d x = 1 / s

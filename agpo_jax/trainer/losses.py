@@ -19,9 +19,9 @@ from agpo_jax.nn import networks
 class LossNetworks(NamedTuple):
     policy_apply: Callable[[Any, jax.Array], jax.Array]
     value_apply: Callable[[Any, jax.Array], jax.Array]
-    # "rollout": the entropy's one-sample estimate at the stored raw action; "resample": at
-    # a fresh reparameterised sample (Brax's loss), so the tanh term gets a gradient too.
-    entropy_estimator: str = "rollout"
+    # "resample": the entropy's one-sample estimate at a fresh reparameterised sample
+    # (Brax's loss), so the tanh term gets a gradient too; "rollout": at the stored raw action.
+    entropy_estimator: str = "resample"
     # Normalise the advantages per minibatch (mean 0, std 1), as PPO usually does. With a
     # sparse reward that is 0 everywhere this makes the update's size independent of beta.
     normalize_advantages: bool = True
