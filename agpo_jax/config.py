@@ -100,7 +100,9 @@ class AGPOConfig:
     sample_size: int = 256
     ocsvm_nu: float = 0.5
     ocsvm_samples: int = 512
-    calibrate_scores: bool = True  # map detector scores through their fit data's CDF
+    # Map detector scores through their fit data's CDF (ours; off: experiments/results/
+    # agpo_ablations.md measures it keeping AGPO from the sparse reward).
+    calibrate_scores: bool = False
     demo_inputs: str = "state_action"  # what A_d reads: "state_action" (Eq. 8) or "state"
     demo_action_weight: float = 1.0  # scale of the standardised action in A_d's input
     refit_every_steps: int = 0  # refit A_q every this many env steps; 0: every refit_every updates

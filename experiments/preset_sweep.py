@@ -31,6 +31,10 @@ import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SWEEP = os.path.join(ROOT, "experiments", "results", "presets", "sweep")
+# The cells run while the entropy bonus was estimated at the stored action (the default
+# then; experiments/results/entropy.md). A task takes its choice from SWEEP once it has
+# cells there, else from here.
+ARCHIVE = os.path.join(ROOT, "experiments", "results", "presets", "sweep_rollout")
 
 # Candidates change the sample regime first: env steps per update
 # (num_envs x unroll_length x batch_size x num_minibatches / num_envs), then epochs.
@@ -63,8 +67,8 @@ DENSE_OF = {"cartpole_swingup_sparse": "cartpole_swingup", "halfcheetah_sparse":
             "walker2d_sparse": "walker2d"}
 
 
-def record_path(task: str, candidate: str) -> str:
-    return os.path.join(SWEEP, candidate, f"{task}__ppo.json")
+def record_path(task: str, candidate: str, sweep: str = SWEEP) -> str:
+    return os.path.join(sweep, candidate, f"{task}__ppo.json")
 
 
 def fig5_command(task: str, candidate: str, time_budget, progress_root) -> list:
@@ -109,11 +113,11 @@ def run(tasks, candidates, jobs, time_budget, progress_root, log_dir):
                       f"({time.time() - t_start:.0f} s)", flush=True)
 
 
-def load(task: str):
-    """{candidate: record} of the recorded cells of `task`."""
+def load(task: str, sweep: str = SWEEP):
+    """{candidate: record} of the recorded cells of `task` in `sweep`."""
     out = {}
     for candidate in FAMILY.get(task, {}):
-        path = record_path(task, candidate)
+        path = record_path(task, candidate, sweep)
         if os.path.exists(path):
             with open(path) as f:
                 out[candidate] = json.load(f)
@@ -142,12 +146,12 @@ def choose(records: dict) -> str:
     return max(close, key=lambda c: (steps_per_update(records[c]["config"]), -order.index(c)))
 
 
-def report():
+def report(sweep: str = SWEEP):
     """The sweep's table rows, one per recorded cell."""
     lines = ["| task | candidate | steps/update | updates | final return (5 seeds) | GPU-min | card |",
              "|---|---|---:|---:|---:|---:|---|"]
     for task in FAMILY:
-        records = load(task)
+        records = load(task, sweep)
         for candidate, rec in records.items():
             spu = steps_per_update(rec["config"])
             lines.append(f"| {task} | {candidate} | {spu:,} | {rec['env_steps_per_seed'] // spu} | "
@@ -158,12 +162,12 @@ def report():
     return "\n".join(lines)
 
 
-def readings() -> list:
+def readings(sweep: str = SWEEP) -> list:
     """One sentence per swept task: the chosen candidate against each other, in s.e."""
     import math
     out = []
     for task in FAMILY:
-        records = load(task)
+        records = load(task, sweep)
         if len(records) < 2:
             continue
         best = choose(records)
@@ -174,7 +178,7 @@ def readings() -> list:
             se = math.hypot(r["final_std"], records[best]["final_std"]) / math.sqrt(r["seeds"])
             parts.append(f"{c} {r['final_mean'] - records[best]['final_mean']:+.1f} "
                          f"({(r['final_mean'] - records[best]['final_mean']) / se:+.1f} s.e.)")
-        out.append(f"{task}: {best} is shipped; against it " + ", ".join(parts) + ".")
+        out.append(f"{task}: {best} is chosen; against it " + ", ".join(parts) + ".")
     return out
 
 
@@ -187,14 +191,21 @@ def markdown(entries: dict) -> str:
              "command, commit, card, date and full config). Every cell: PPO, 5 seeds, 20M env",
              "steps, the final deterministic eval as mean ± std over seeds. GPU-minutes are each",
              "cell's wall time while the candidates of a task shared one card.", "",
-             "The rule, fixed before the cells ran:", "", rule.strip(), "", report(), "",
-             "| task | shipped candidate | steps/update | final return (5 seeds) |",
-             "|---|---|---:|---:|"]
+             "The rule, fixed before the cells ran:", "", rule.strip(), "",
+             "## The cells (entropy estimated at a resampled action, the default)", "",
+             report(), "", "Reading (s.e.: standard error of a difference of two 5-seed means):",
+             ""] + [f"- {line}" for line in readings() or ["no task has two candidates here yet."]] + [
+             "", "## Earlier cells (entropy estimated at the stored action)", "",
+             "`experiments/results/presets/sweep_rollout/`: run before the default estimate",
+             "changed (experiments/results/entropy.md). A task whose cells at the current",
+             "default are not all recorded keeps the choice made here.", "",
+             report(ARCHIVE), ""] + [f"- {line}" for line in readings(ARCHIVE)] + [
+             "", "## Shipped", "",
+             "| task | shipped candidate | chosen from | steps/update | final return (5 seeds) |",
+             "|---|---|---|---:|---:|"]
     for task, e in entries.items():
-        lines.append(f"| {task} | {e['candidate']} | {e['steps_per_update']:,} | "
+        lines.append(f"| {task} | {e['candidate']} | {e['sweep']} | {e['steps_per_update']:,} | "
                      f"{e['return_mean']:.1f} ± {e['return_std']:.1f} |")
-    lines += ["", "Reading (s.e.: standard error of a difference of two 5-seed means):", ""]
-    lines += [f"- {line}" for line in readings()]
     left = [t for t in list(FAMILY) + list(DENSE_OF) if t not in entries]
     if left:
         lines += ["", "Not swept yet, so shipped with the settings their comments in",
@@ -202,19 +213,26 @@ def markdown(entries: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def sweep_of(task: str) -> str:
+    """The sweep a task's choice comes from: SWEEP once every candidate is recorded there."""
+    dense = DENSE_OF.get(task, task)
+    return SWEEP if len(load(dense, SWEEP)) == len(FAMILY[dense]) else ARCHIVE
+
+
 def chosen_records() -> dict:
-    """{task: (candidate, record)} of the chosen candidate of every task with recorded cells;
-    a sparse task's own cell at its dense task's choice, where recorded."""
+    """{task: (candidate, record, sweep)} of the chosen candidate of every task with recorded
+    cells; a sparse task's own cell at its dense task's choice, where recorded."""
     out = {}
     for task in FAMILY:
-        records = load(task)
+        sweep = sweep_of(task)
+        records = load(task, sweep)
         if records:
             best = choose(records)
-            out[task] = (best, records[best])
+            out[task] = (best, records[best], sweep)
     for sparse, dense in DENSE_OF.items():
-        if dense in out and os.path.exists(record_path(sparse, out[dense][0])):
-            with open(record_path(sparse, out[dense][0])) as f:
-                out[sparse] = (out[dense][0], json.load(f))
+        if dense in out and os.path.exists(record_path(sparse, out[dense][0], out[dense][2])):
+            with open(record_path(sparse, out[dense][0], out[dense][2])) as f:
+                out[sparse] = (out[dense][0], json.load(f), out[dense][2])
     return out
 
 
@@ -228,8 +246,9 @@ def write(results_dir: str) -> list:
     from provenance import write_json
 
     entries = {}
-    for task, (candidate, rec) in chosen_records().items():
-        entries[task] = dict(candidate=candidate, return_mean=rec["final_mean"],
+    for task, (candidate, rec, sweep) in chosen_records().items():
+        entries[task] = dict(candidate=candidate, sweep=os.path.relpath(sweep, ROOT),
+                             return_mean=rec["final_mean"],
                              return_std=rec["final_std"], seeds=rec["seeds"],
                              env_steps=rec["env_steps_per_seed"],
                              steps_per_update=steps_per_update(rec["config"]),
@@ -245,7 +264,8 @@ def write(results_dir: str) -> list:
             f.write(markdown(entries))
         written.append(path)
     for task in FAMILY:
-        records = load(task)
+        sweep = sweep_of(task)
+        records = load(task, sweep)
         if not records:
             continue
         fig, ax = plt.subplots(figsize=(6, 4))
@@ -254,7 +274,9 @@ def write(results_dir: str) -> list:
             mean, std = returns.mean(1), returns.std(1)
             ax.plot(rec["steps"], mean, label=f"{candidate} ({steps_per_update(rec['config']):,}/update)")
             ax.fill_between(rec["steps"], mean - std, mean + std, alpha=0.2)
-        ax.set_title(f"PPO on {task}: preset candidates, {records[next(iter(records))]['seeds']} seeds")
+        at = "a resampled" if sweep == SWEEP else "the stored"
+        ax.set_title(f"PPO on {task}: preset candidates, {records[next(iter(records))]['seeds']} "
+                     f"seeds, entropy at {at} action", fontsize=9)
         ax.set_xlabel("env steps")
         ax.set_ylabel("eval return")
         ax.legend(fontsize=8)

@@ -7,6 +7,11 @@ should move to the demonstrated pairs whose next-states the policy has not visit
 when the policy has followed the weaker sources, Source 1's pairs earn more than when
 it has followed Source 1, and the weaker sources' pairs less.
 
+The mechanism is tested with calibrated scores (`calibrate_scores=true`), which spread
+A_q over [0, 1]. With the detectors' raw scores, the default, the same comparison measures
+1.13 (iforest) for Source 1 and 0.98 (ocsvm) for the rest: A_q's raw scores span too
+little to move the bonus between sources (experiments/results/agpo_ablations.md).
+
 This replaced an end-to-end test (3 seeds: AGPO's mean final return above POfD's and
 PPO's). That claim rested on one seed reaching the goal, and on a second CPU model
 one of POfD's seeds reached it too, so the test failed with the code unchanged
@@ -26,7 +31,8 @@ from agpo_jax.presets import preset
 
 @pytest.mark.parametrize("detector", ["iforest", "ocsvm"])
 def test_agpo_bonus_moves_to_the_demos_the_policy_has_not_followed(detector):
-    config = TrainConfig(**{**preset("maze"), "env": "maze", "method": "agpo", "detector": detector})
+    config = TrainConfig(**{**preset("maze"), "env": "maze", "method": "agpo", "detector": detector,
+                            "calibrate_scores": True})
     demos = resolve_demos(config, 2, 2)
     assert list(demos.source_counts()) == [5, 5, 5, 5]
     obs, action, next_obs, source = demos.transitions()

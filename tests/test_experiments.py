@@ -416,8 +416,9 @@ def test_shipped_presets_are_the_sweeps_recorded_choices():
     with open(os.path.join(preset_sweep.ROOT, "experiments", "results", "presets.json")) as f:
         entries = json.load(f)
     assert {"cartpole_swingup", "finger_spin"} <= set(entries)
-    for task, (candidate, rec) in preset_sweep.chosen_records().items():
+    for task, (candidate, rec, sweep) in preset_sweep.chosen_records().items():
         assert entries[task]["candidate"] == candidate, task
+        assert entries[task]["sweep"] == os.path.relpath(sweep, preset_sweep.ROOT), task
         family = preset_sweep.FAMILY[preset_sweep.DENSE_OF.get(task, task)]
         keys = set().union(*family.values()) | {"batch_size", "num_minibatches", "unroll_length"}
         shipped = TrainConfig(**{**preset(task), "env": task})
@@ -425,3 +426,29 @@ def test_shipped_presets_are_the_sweeps_recorded_choices():
             value = shipped.get(key)
             recorded = rec["config"][key]
             assert (list(value) if isinstance(value, tuple) else value) == recorded, (task, key)
+
+
+def test_the_ablation_rule_adopts_only_what_it_says(tmp_path):
+    """agpo_ablations.md's rule on hand-made records: better on both choosing tasks, or
+    clearly better on one and within one standard error on the other."""
+    sys.path.insert(0, os.path.join(ROOT, "experiments", "analysis"))
+    import ablation_table
+
+    def cell(task, setting, method, finals):
+        folder = tmp_path / task / setting
+        folder.mkdir(parents=True, exist_ok=True)
+        with open(folder / f"{task}__{method}.json", "w") as f:
+            json.dump({"method": method, "task_return": [finals]}, f)
+
+    spread = [-1.0, 1.0, -1.0, 1.0, 0.0]  # std 0.89: a detector's mean has s.e. 0.4
+    for task in ablation_table.CHOOSING_TASKS:
+        for method in ablation_table.DETECTORS:
+            cell(task, "base", method, [10 + x for x in spread])
+            cell(task, "both", method, [10.1 + x for x in spread])
+            cell(task, "one", method, [10 + (5 if task == "maze" else -0.2) + x for x in spread])
+            cell(task, "mixed", method, [10 + (5 if task == "maze" else -3) + x for x in spread])
+    decide = lambda alt: ablation_table.decide("base", alt, str(tmp_path))[0]
+    assert decide("both") and decide("one") and not decide("mixed")
+    assert not ablation_table.decide("both", "base", str(tmp_path))[0]
+    with pytest.raises(ValueError, match="no record of"):
+        decide("absent")

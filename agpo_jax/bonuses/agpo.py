@@ -12,21 +12,19 @@ Inputs are standardised with the statistics of the data each detector is fitted
 on (stored beside its params): the isolation forest does not care, the
 one-class SVM's RBF kernel does.
 
-Calibration (`calibrate_scores`, on by default). Raw isolation-forest scores
-crowd into a narrow band (inliers near 0.45, far outliers near 0.75), which
-leaves 1 - A_d almost flat. With calibration each detector's score is mapped
-through the empirical CDF of its scores on the data it was fitted on (up to
-`CALIBRATION_ROWS` rows): A(x) = the fraction of fit rows scoring below x.
-Fit rows are then uniform on [0, 1] and points beyond them go to 1. The map is
-monotone, so rankings and AUC are unchanged; only the spread within [0, 1] is.
+Calibration (`calibrate_scores`, ours, off by default). Raw isolation-forest scores
+crowd into a narrow band (inliers near 0.45, far outliers near 0.75). With calibration
+each detector's score is mapped through the empirical CDF of its scores on the data it was
+fitted on (up to `CALIBRATION_ROWS` rows): A(x) = the fraction of fit rows scoring below x.
+The map is monotone, so rankings and AUC are unchanged; only the spread within [0, 1] is.
 
 Where this departs from the paper, each a config field (ablations and their numbers:
 experiments/results/agpo_ablations.md; the README lists the same):
-- `calibrate_scores=true` (ours). It makes 1 - A_d exactly 0 for most off-demo pairs and
-  saturates A_q. Measured against raw scores, 5 seeds: on the maze at 20M steps 0 of 5
-  seeds reach the goal with it, 5 of 5 without; on cartpole_swingup_sparse (20M, the old
-  DM Control preset, iforest) 0.0 +- 0.0 with it, 17.4 +- 8.2 without. Still the default
-  until the rule of the ablations has both choosing tasks at the new presets.
+- The detectors' raw scores are the default; `calibrate_scores=true` is ours, and makes
+  1 - A_d exactly 0 for most off-demo pairs and saturates A_q. 5 seeds each, both
+  detectors: on the maze (2.5M steps) 0 of 10 seeds reach the goal with it, 5 of 10 without;
+  on cartpole_swingup_sparse (20M steps) 0.0 +- 0.0 with it, 19.8 +- 25.8 (iforest) and
+  13.2 +- 15.9 (ocsvm) without.
 - Standardised inputs (ours): needed by the one-class SVM's kernel.
 - D_q is a ring of the latest `buffer_size` next-states, `buffer_insert` per update; the
   paper's D_q holds every visited state (`quality_buffer=reservoir` keeps a uniform sample).

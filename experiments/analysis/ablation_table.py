@@ -2,8 +2,10 @@
 
     python experiments/analysis/ablation_table.py [--task maze]
     python experiments/analysis/ablation_table.py --task maze --beta   # the beta sweeps
+    python experiments/analysis/ablation_table.py --decide calibrate_scores=true calibrate_scores=false
 
-One row per (setting, method) cell under experiments/results/agpo_ablations/<task>/:
+One row per (setting, method) cell under experiments/results/agpo_ablations/<task>/
+(or `--records DIR`):
 the final return's mean ± std over seeds, the seeds whose final eval reached the reward
 (above `--reached`), and the training diagnostics averaged over the run's chunks and seeds.
 With `--beta`, one row per (setting, method, beta) of the beta-sweep records under
@@ -20,6 +22,7 @@ import os
 import numpy as np
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+RECORDS = os.path.join(ROOT, "experiments", "results", "agpo_ablations")
 
 
 def mean_of(record, name):
@@ -28,9 +31,8 @@ def mean_of(record, name):
     return float(np.nanmean(np.asarray(values, float))) if values else float("nan")
 
 
-def rows(task: str, reached: float):
-    for path in sorted(glob.glob(os.path.join(ROOT, "experiments", "results", "agpo_ablations",
-                                              task, "*", f"{task}__*.json"))):
+def rows(task: str, reached: float, records: str = RECORDS):
+    for path in sorted(glob.glob(os.path.join(records, task, "*", f"{task}__*.json"))):
         with open(path) as f:
             rec = json.load(f)
         final = np.asarray(rec["task_return"][-1])
@@ -43,10 +45,9 @@ def rows(task: str, reached: float):
                    rewarded=mean_of(rec, "train/rewarded_episode_share"))
 
 
-def beta_rows(task: str, reached: float):
+def beta_rows(task: str, reached: float, records: str = RECORDS):
     """Each program group of the beta sweeps: records hold [evals][programs], beta-major."""
-    for path in sorted(glob.glob(os.path.join(ROOT, "experiments", "results", "agpo_ablations",
-                                              task, "*", "beta", f"{task}__*.json"))):
+    for path in sorted(glob.glob(os.path.join(records, task, "*", "beta", f"{task}__*.json"))):
         with open(path) as f:
             rec = json.load(f)
         betas = np.asarray(rec["beta"])
@@ -64,18 +65,62 @@ def beta_rows(task: str, reached: float):
                        rewarded=diag("train/rewarded_episode_share"))
 
 
+CHOOSING_TASKS = ("maze", "cartpole_swingup_sparse")
+DETECTORS = ("agpo-iforest", "agpo-ocsvm")
+
+
+def score(task: str, setting: str, records: str = RECORDS):
+    """A setting's score on a task (agpo_ablations.md's rule): the mean final return over
+    seeds, averaged over the two detectors, and that average's standard error."""
+    cells = {r["method"]: r for r in rows(task, float("-inf"), records) if r["setting"] == setting}
+    missing = [m for m in DETECTORS if m not in cells]
+    if missing:
+        raise ValueError(f"{task}/{setting} has no record of {', '.join(missing)}")
+    mean = float(np.mean([cells[m]["mean"] for m in DETECTORS]))
+    variance = sum(cells[m]["std"] ** 2 / cells[m]["seeds"] for m in DETECTORS) / len(DETECTORS) ** 2
+    return mean, float(np.sqrt(variance))
+
+
+def decide(base: str, alternative: str, records: str = RECORDS):
+    """The rule, fixed before the runs: the alternative replaces the base only if it is
+    better on both choosing tasks, or better on one by more than one standard error of the
+    difference and within one standard error on the other. Returns (adopt, per-task
+    (difference, standard error))."""
+    diffs = {}
+    for task in CHOOSING_TASKS:
+        (a, se_a), (b, se_b) = score(task, alternative, records), score(task, base, records)
+        diffs[task] = (a - b, float(np.hypot(se_a, se_b)))
+    (d1, se1), (d2, se2) = diffs.values()
+    adopt = (d1 > 0 and d2 > 0) or (d1 > se1 and abs(d2) <= se2) or (d2 > se2 and abs(d1) <= se1)
+    return adopt, diffs
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", default="maze")
     parser.add_argument("--reached", type=float, default=0.0,
                         help="a final return above this counts as reaching the reward")
     parser.add_argument("--beta", action="store_true", help="the beta sweeps' table")
+    parser.add_argument("--records", default=RECORDS,
+                        help="the records' folder (agpo_ablations_rollout: the cells run with "
+                             "the entropy at the stored action)")
+    parser.add_argument("--decide", nargs=2, metavar=("BASE", "ALTERNATIVE"),
+                        help="apply the rule to two settings on the choosing tasks")
     args = parser.parse_args(argv)
+    if args.decide:
+        try:
+            adopt, diffs = decide(*args.decide, records=args.records)
+        except ValueError as error:
+            parser.error(str(error))
+        for task, (d, se) in diffs.items():
+            print(f"{task}: {args.decide[1]} - {args.decide[0]} = {d:+.2f} (s.e. {se:.2f})")
+        print(f"{'adopt' if adopt else 'keep'} {args.decide[1] if adopt else args.decide[0]}")
+        return
     if args.beta:
         print("| setting | method | β | final return | seeds at the reward | mean A_q(s') | "
               "mean 1 - A_d(s, a) | mean bonus | rewarded episodes |")
         print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
-        for r in beta_rows(args.task, args.reached):
+        for r in beta_rows(args.task, args.reached, args.records):
             print(f"| {r['setting']} | {r['method']} | {r['beta']:g} | {r['mean']:.2f} ± "
                   f"{r['std']:.2f} | {r['reached']} of {r['seeds']} | {r['quality']:.3f} | "
                   f"{r['demo_like']:.3f} | {r['bonus']:.3f} | {100 * r['rewarded']:.1f}% |")
@@ -83,7 +128,7 @@ def main(argv=None):
     print("| setting | method | final return | seeds at the reward | mean A_q(s') | "
           "mean 1 - A_d(s, a) | mean bonus | rewarded episodes |")
     print("|---|---|---:|---:|---:|---:|---:|---:|")
-    for r in rows(args.task, args.reached):
+    for r in rows(args.task, args.reached, args.records):
         print(f"| {r['setting']} | {r['method']} | {r['mean']:.2f} ± {r['std']:.2f} | "
               f"{r['reached']} of {r['seeds']} | {r['quality']:.3f} | {r['demo_like']:.3f} | "
               f"{r['bonus']:.3f} | {100 * r['rewarded']:.1f}% |")
