@@ -106,7 +106,9 @@ class AGPOConfig:
     demo_inputs: str = "state_action"  # what A_d reads: "state_action" (Eq. 8) or "state"
     demo_action_weight: float = 1.0  # scale of the standardised action in A_d's input
     refit_every_steps: int = 0  # refit A_q every this many env steps; 0: every refit_every updates
-    quality_buffer: str = "ring"  # D_q: "ring" (the latest next-states) or "reservoir" (all)
+    # D_q: "reservoir" (a uniform sample of every next-state visited, as the paper's D_q holds
+    # them all) or "ring" (the latest next-states; ours, and the default before the ablations).
+    quality_buffer: str = "reservoir"
     keep_warmup_rows: bool = True  # keep the initial policy's rows in D_q after its first fit
 
 

@@ -447,8 +447,15 @@ def test_the_ablation_rule_adopts_only_what_it_says(tmp_path):
             cell(task, "both", method, [10.1 + x for x in spread])
             cell(task, "one", method, [10 + (5 if task == "maze" else -0.2) + x for x in spread])
             cell(task, "mixed", method, [10 + (5 if task == "maze" else -3) + x for x in spread])
+            tie = [10 + (0.2 if task == "maze" else -0.2) + x for x in spread]
+            cell(task, "base+demo_inputs=state", method, tie)
+            cell(task, "base+keep_warmup_rows=false", method, tie)  # the paper's side
+            cell(task, "base+quality_buffer=reservoir", method, [7 + x for x in spread])
     decide = lambda alt: ablation_table.decide("base", alt, str(tmp_path))[0]
     assert decide("both") and decide("one") and not decide("mixed")
+    # A tie goes to the paper's side of a switch that is ours, unless that side is worse.
+    assert decide("base+keep_warmup_rows=false") and not decide("base+demo_inputs=state")
+    assert not decide("base+quality_buffer=reservoir")
     assert not ablation_table.decide("both", "base", str(tmp_path))[0]
     with pytest.raises(ValueError, match="no record of"):
         decide("absent")

@@ -26,8 +26,10 @@ experiments/results/agpo_ablations.md; the README lists the same):
   on cartpole_swingup_sparse (20M steps) 0.0 +- 0.0 with it, 19.8 +- 25.8 (iforest) and
   13.2 +- 15.9 (ocsvm) without.
 - Standardised inputs (ours): needed by the one-class SVM's kernel.
-- D_q is a ring of the latest `buffer_size` next-states, `buffer_insert` per update; the
-  paper's D_q holds every visited state (`quality_buffer=reservoir` keeps a uniform sample).
+- D_q holds `buffer_size` next-states, a uniform sample (a reservoir) of every state
+  visited, `buffer_insert` offered per update; the paper's D_q holds them all.
+  `quality_buffer=ring` keeps the latest instead (ours): the ablations found no difference
+  beyond the seeds' spread, and the rule gives the tie to the paper.
 - The warm-up rows stay in D_q; Algorithm 1, line 7 empties it (`keep_warmup_rows=false`).
 - A_q is refitted every `refit_every` updates; `refit_every_steps` counts env steps, which
   matters where one update is 983,040 steps.

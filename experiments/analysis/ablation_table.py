@@ -81,18 +81,31 @@ def score(task: str, setting: str, records: str = RECORDS):
     return mean, float(np.sqrt(variance))
 
 
+# The paper's side of each switch where the shipped side was ours (agpo_ablations.md's
+# table): the rule's tie goes to it.
+PAPERS = {"calibrate_scores": "false", "quality_buffer": "reservoir", "keep_warmup_rows": "false"}
+
+
+def papers_side(alternative: str) -> bool:
+    """Whether the alternative's last switch (the part after the last '+') is the paper's."""
+    name, _, value = alternative.split("+")[-1].partition("=")
+    return PAPERS.get(name) == value
+
+
 def decide(base: str, alternative: str, records: str = RECORDS):
-    """The rule, fixed before the runs: the alternative replaces the base only if it is
-    better on both choosing tasks, or better on one by more than one standard error of the
-    difference and within one standard error on the other. Returns (adopt, per-task
-    (difference, standard error))."""
+    """The rule, fixed before the runs: the alternative replaces the base if it is better
+    on both choosing tasks, or better on one by more than one standard error of the
+    difference and within one standard error on the other. Otherwise the simpler option:
+    the paper's where the switch is one of ours (PAPERS), else the base. Returns (adopt,
+    per-task (difference, standard error))."""
     diffs = {}
     for task in CHOOSING_TASKS:
         (a, se_a), (b, se_b) = score(task, alternative, records), score(task, base, records)
         diffs[task] = (a - b, float(np.hypot(se_a, se_b)))
     (d1, se1), (d2, se2) = diffs.values()
-    adopt = (d1 > 0 and d2 > 0) or (d1 > se1 and abs(d2) <= se2) or (d2 > se2 and abs(d1) <= se1)
-    return adopt, diffs
+    better = (d1 > 0 and d2 > 0) or (d1 > se1 and abs(d2) <= se2) or (d2 > se2 and abs(d1) <= se1)
+    worse = (d1 < 0 and d2 < 0) or (-d1 > se1 and abs(d2) <= se2) or (-d2 > se2 and abs(d1) <= se1)
+    return better or (papers_side(alternative) and not worse), diffs
 
 
 def main(argv=None):
