@@ -28,17 +28,17 @@ def scale_on_pool(config, state, seeds: int):
 
     from agpo_jax import demos, envs
     from agpo_jax.nn import networks, normalizer
+    from agpo_jax.trainer.ppo import pieces
 
     env = envs.make(config.env)
     obs = demos.shipped_pool(config.env, env.observation_size, env.action_size).obs
-    net = networks.make_policy_network(env.observation_size, env.action_size,
-                                       config.ppo.policy_hidden, config.ppo.policy_init_scale)
+    policy_apply = pieces(config, env)["policy_apply"]  # the trainer's own network
     out = []
     for seed in range(seeds):
         pick = lambda tree: jax.tree.map(lambda x: x[seed], tree)
         x = normalizer.normalize(pick(state.obs_stats), obs) if config.ppo.normalize_observations \
             else obs
-        mean, scale = networks.split_logits(net.apply(pick(state.params["policy"]), x))
+        mean, scale = networks.split_logits(policy_apply(pick(state.params["policy"]), x))
         q = lambda a: {f"q{p}": float(np.quantile(np.asarray(a), p / 100)) for p in (10, 50, 90)}
         out.append({"scale": q(scale), "abs_mean": q(np.abs(mean))})
     return out

@@ -32,8 +32,8 @@ import time
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SWEEP = os.path.join(ROOT, "experiments", "results", "presets", "sweep")
 # The cells run while the entropy bonus was estimated at the stored action (the default
-# then; experiments/results/entropy.md). A task takes its choice from SWEEP once it has
-# cells there, else from here.
+# then; experiments/results/entropy.md). A task takes its choice from SWEEP once all its
+# candidates are recorded there, else from here.
 ARCHIVE = os.path.join(ROOT, "experiments", "results", "presets", "sweep_rollout")
 
 # Candidates change the sample regime first: env steps per update
@@ -230,9 +230,13 @@ def chosen_records() -> dict:
             best = choose(records)
             out[task] = (best, records[best], sweep)
     for sparse, dense in DENSE_OF.items():
-        if dense in out and os.path.exists(record_path(sparse, out[dense][0], out[dense][2])):
-            with open(record_path(sparse, out[dense][0], out[dense][2])) as f:
-                out[sparse] = (out[dense][0], json.load(f), out[dense][2])
+        if dense not in out:
+            continue
+        candidate, _, sweep = out[dense]
+        path = record_path(sparse, candidate, sweep)
+        if os.path.exists(path):
+            with open(path) as f:
+                out[sparse] = (candidate, json.load(f), sweep)
     return out
 
 

@@ -459,3 +459,20 @@ def test_the_ablation_rule_adopts_only_what_it_says(tmp_path):
     assert not ablation_table.decide("both", "base", str(tmp_path))[0]
     with pytest.raises(ValueError, match="no record of"):
         decide("absent")
+
+
+def test_entropy_probe_records_the_policy_scale(tmp_path, capsys):
+    import entropy_probe
+    with pytest.raises(SystemExit):
+        entropy_probe.main(["--estimators", "exact", "--out", str(tmp_path / "x.json")])
+    assert "exact not in rollout, resample" in capsys.readouterr().err
+    out = tmp_path / "probe.json"
+    entropy_probe.main(["--estimators", "resample", "--seeds", "2", "--steps", "20000",
+                        "--evals", "2", "--runs", str(tmp_path / "runs"), "--out", str(out)])
+    with open(out) as f:
+        record = json.load(f)
+    probe = record["by_estimator"]["resample"]
+    assert len(probe["curve"]) == 2 and len(probe["policy"]) == 2
+    scale = probe["policy"][0]["scale"]
+    assert 0 < scale["q10"] <= scale["q50"] <= scale["q90"]
+    assert {"command", "commit", "device", "date"} <= set(record)

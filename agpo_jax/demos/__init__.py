@@ -111,6 +111,7 @@ def resolve_demos(config, obs_size: int, action_size: int) -> Demos:
 
 
 __all__ = ["DATA_DIR", "DEFAULT_MIX", "POOL_COUNTS", "TABLE3", "DemoError", "Demos",
-           "default_mix", "demo_file", "file_sha256", "from_trajectories", "load", "mix", "parse_mix", "pool_name",
+           "default_mix", "demo_file", "file_sha256", "from_trajectories", "load", "mix",
+           "parse_mix", "pool_name",
            "pool_path", "resolve_demos", "save", "select_trajectories", "shipped_pool",
            "shipped_set", "sources_path", "validate"]

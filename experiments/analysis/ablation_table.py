@@ -103,9 +103,13 @@ def decide(base: str, alternative: str, records: str = RECORDS):
         (a, se_a), (b, se_b) = score(task, alternative, records), score(task, base, records)
         diffs[task] = (a - b, float(np.hypot(se_a, se_b)))
     (d1, se1), (d2, se2) = diffs.values()
-    better = (d1 > 0 and d2 > 0) or (d1 > se1 and abs(d2) <= se2) or (d2 > se2 and abs(d1) <= se1)
-    worse = (d1 < 0 and d2 < 0) or (-d1 > se1 and abs(d2) <= se2) or (-d2 > se2 and abs(d1) <= se1)
+    better, worse = _wins(d1, se1, d2, se2), _wins(-d1, se1, -d2, se2)
     return better or (papers_side(alternative) and not worse), diffs
+
+
+def _wins(d1: float, se1: float, d2: float, se2: float) -> bool:
+    """Differences d on the two tasks: ahead on both, or clearly on one and close on the other."""
+    return (d1 > 0 and d2 > 0) or (d1 > se1 and abs(d2) <= se2) or (d2 > se2 and abs(d1) <= se1)
 
 
 def main(argv=None):
