@@ -218,6 +218,24 @@ def test_agpo_ablation_switches(demos):
                                 jnp.int32(i), config.hparams())
         refits.append(int(metrics["detector/refits"]))
     assert refits == [0, 0, 1, 1, 2, 2, 2, 3]  # updates 2, 4, 7 end past 25k, 50k, 75k steps
+    # An update of the DM Control preset (983,040 steps) crosses a multiple of 250,000 every
+    # time, so that cadence is refit_every=1's schedule there (the ablation page relies on it).
+    from agpo_jax.presets import preset
+    shape = {k: preset("cartpole_swingup_sparse")[k]
+             for k in ("num_envs", "batch_size", "unroll_length", "num_minibatches")}
+    schedules = []
+    for cadence in (dict(refit_every_steps=250_000), dict(refit_every=1), {}):
+        config = TrainConfig(**shape, **cadence, **base)
+        bonus = make_agpo_bonus(config, demos.pairs(), OBS)
+        state, counts = bonus.init(jax.random.PRNGKey(0)), []
+        for i in range(5):
+            state, metrics = jax.jit(bonus.update)(jax.random.PRNGKey(i), state,
+                                                   random_batch(jax.random.PRNGKey(i)),
+                                                   jnp.int32(i), config.hparams())
+            counts.append(int(metrics["detector/refits"]))
+        schedules.append(counts)
+    assert schedules[0] == schedules[1] == [1, 2, 3, 4, 5]
+    assert schedules[2] == [0, 0, 0, 0, 1]  # the default, refit_every=5
     # Algorithm 1, line 7: the warm-up rows leave D_q after its first fit.
     emptied = make_agpo_bonus(TrainConfig(keep_warmup_rows=False, **base), demos.pairs(), OBS)
     state = emptied.warmup(jax.random.PRNGKey(1), emptied.init(jax.random.PRNGKey(0)),
