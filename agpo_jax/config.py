@@ -109,7 +109,8 @@ class AGPOConfig:
     # D_q: "reservoir" (a uniform sample of every next-state visited, as the paper's D_q holds
     # them all) or "ring" (the latest next-states; ours, and the default before the ablations).
     quality_buffer: str = "reservoir"
-    keep_warmup_rows: bool = True  # keep the initial policy's rows in D_q after its first fit
+    # Algorithm 1, line 7 empties D_q after the warm-up fit; true keeps those rows (ours).
+    keep_warmup_rows: bool = False
 
 
 @dataclasses.dataclass(frozen=True)

@@ -218,11 +218,10 @@ def test_agpo_ablation_switches(demos):
                                 jnp.int32(i), config.hparams())
         refits.append(int(metrics["detector/refits"]))
     assert refits == [0, 0, 1, 1, 2, 2, 2, 3]  # updates 2, 4, 7 end past 25k, 50k, 75k steps
-    # An update of the DM Control preset (983,040 steps) crosses a multiple of 250,000 every
-    # time, so that cadence is refit_every=1's schedule there (the ablation page relies on it).
-    from agpo_jax.presets import preset
-    shape = {k: preset("cartpole_swingup_sparse")[k]
-             for k in ("num_envs", "batch_size", "unroll_length", "num_minibatches")}
+    # An update at Playground's DM Control settings (983,040 steps, the cartpole ablations'
+    # preset) crosses a multiple of 250,000 every time, so that cadence is refit_every=1's
+    # schedule there (the ablation page relies on it).
+    shape = dict(num_envs=2048, batch_size=1024, unroll_length=30, num_minibatches=32)
     schedules = []
     for cadence in (dict(refit_every_steps=250_000), dict(refit_every=1), {}):
         config = TrainConfig(**shape, **cadence, **base)

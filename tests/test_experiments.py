@@ -457,6 +457,13 @@ def test_the_ablation_rule_adopts_only_what_it_says(tmp_path):
     assert decide("base+keep_warmup_rows=false") and not decide("base+demo_inputs=state")
     assert not decide("base+quality_buffer=reservoir")
     assert not ablation_table.decide("both", "base", str(tmp_path))[0]
+    # A stand-in reads another setting's cells for the alternative on one task.
+    adopt, diffs = ablation_table.decide("base", "mixed", str(tmp_path), {"maze": "both"})
+    assert diffs["maze"][0] == pytest.approx(0.1) and diffs["cartpole_swingup_sparse"][0] == \
+        pytest.approx(-3.0) and not adopt
+    with pytest.raises(SystemExit):
+        ablation_table.main(["--decide", "base", "mixed", "--records", str(tmp_path),
+                             "--stand-in", "hopper=both"])
     with pytest.raises(ValueError, match="no record of"):
         decide("absent")
 
@@ -476,3 +483,22 @@ def test_entropy_probe_records_the_policy_scale(tmp_path, capsys):
     scale = probe["policy"][0]["scale"]
     assert 0 < scale["q10"] <= scale["q50"] <= scale["q90"]
     assert {"command", "commit", "device", "date"} <= set(record)
+
+
+def test_main_job_records_each_method_and_overwrites_nothing(tmp_path, capsys):
+    import main_job
+    with pytest.raises(SystemExit):
+        main_job.main(["--methods", "ppo,sac", "--out", str(tmp_path)])
+    assert "--methods: sac is not one of" in capsys.readouterr().err
+    main_job.main(["--methods", "ppo", "--seeds", "2", "--out", str(tmp_path),
+                   "--total-steps", "20480", "--num-evals", "1"])
+    with open(tmp_path / "maze_main_job.json") as f:
+        record = json.load(f)
+    run = record["methods"]["ppo"]
+    assert len(run["final_by_seed"]) == 2 and 20480 <= run["env_steps"] < 40000
+    assert run["command"] == ("python -m agpo_jax.train --method ppo --seeds 2 --total-steps "
+                              "20480 --num-evals 1 --out OUT --quiet --no-plot")
+    assert (tmp_path / "maze_main_job" / "ppo" / "metrics.csv").exists()
+    with pytest.raises(SystemExit):  # a second run would overwrite the record
+        main_job.main(["--methods", "ppo", "--out", str(tmp_path)])
+    assert "nothing is overwritten" in capsys.readouterr().err

@@ -2,8 +2,9 @@
 
 A_d, a state-action detector, is fitted once on the demonstrations' pairs:
 b_d(s, a) = 1 - A_d(s, a) is high where the demos are dense (Eq. 8).
-A_q, a state detector, is fitted on next-states the policy visited, kept in a
-ring buffer: the quality weight w_q = A_q(s') is high for novel states (Eq. 9).
+A_q, a state detector, is fitted on next-states the policy visited (a uniform
+sample of them, a reservoir): the quality weight w_q = A_q(s') is high for novel
+states (Eq. 9).
 A_q is first fitted on the initial policy's next-states (Algorithm 1, lines 5-6)
 and refitted every `refit_every` updates (lines 15-18). The trainer learns from
 T = R + beta * B (Eq. 10).
@@ -30,7 +31,9 @@ experiments/results/agpo_ablations.md; the README lists the same):
   visited, `buffer_insert` offered per update; the paper's D_q holds them all.
   `quality_buffer=ring` keeps the latest instead (ours): the ablations found no difference
   beyond the seeds' spread, and the rule gives the tie to the paper.
-- The warm-up rows stay in D_q; Algorithm 1, line 7 empties it (`keep_warmup_rows=false`).
+- D_q is emptied after the warm-up fit, as Algorithm 1, line 7 does; `keep_warmup_rows=true`
+  (ours) keeps those rows: no difference beyond the seeds' spread (maze +0.01, s.e. 2.61;
+  cartpole -0.11, s.e. 13.73), and the rule gives the tie to the paper.
 - A_q is refitted every `refit_every` updates; `refit_every_steps` counts env steps, which
   matters where one update is 983,040 steps.
 - A_d reads the standardised (s, a), in which |a| dominates (`demo_action_weight`,

@@ -92,15 +92,18 @@ def papers_side(alternative: str) -> bool:
     return PAPERS.get(name) == value
 
 
-def decide(base: str, alternative: str, records: str = RECORDS):
+def decide(base: str, alternative: str, records: str = RECORDS, stand_in=None):
     """The rule, fixed before the runs: the alternative replaces the base if it is better
     on both choosing tasks, or better on one by more than one standard error of the
     difference and within one standard error on the other. Otherwise the simpler option:
-    the paper's where the switch is one of ours (PAPERS), else the base. Returns (adopt,
-    per-task (difference, standard error))."""
+    the paper's where the switch is one of ours (PAPERS), else the base. `stand_in`
+    ({task: setting}) reads another setting's cells for the alternative on that task,
+    where the two run the same program. Returns (adopt, per-task (difference, standard
+    error))."""
     diffs = {}
     for task in CHOOSING_TASKS:
-        (a, se_a), (b, se_b) = score(task, alternative, records), score(task, base, records)
+        cells = (stand_in or {}).get(task, alternative)
+        (a, se_a), (b, se_b) = score(task, cells, records), score(task, base, records)
         diffs[task] = (a - b, float(np.hypot(se_a, se_b)))
     (d1, se1), (d2, se2) = diffs.values()
     better, worse = _wins(d1, se1, d2, se2), _wins(-d1, se1, -d2, se2)
@@ -123,10 +126,18 @@ def main(argv=None):
                              "the entropy at the stored action)")
     parser.add_argument("--decide", nargs=2, metavar=("BASE", "ALTERNATIVE"),
                         help="apply the rule to two settings on the choosing tasks")
+    parser.add_argument("--stand-in", action="append", default=[], metavar="TASK=SETTING",
+                        help="with --decide: on TASK, SETTING's cells are the alternative's "
+                             "(the two run the same program there)")
     args = parser.parse_args(argv)
     if args.decide:
+        stand_in = dict(item.partition("=")[::2] for item in args.stand_in)
+        unknown = sorted(set(stand_in) - set(CHOOSING_TASKS))
+        if unknown:
+            parser.error(f"--stand-in: {unknown[0]} is not a choosing task "
+                         f"({', '.join(CHOOSING_TASKS)})")
         try:
-            adopt, diffs = decide(*args.decide, records=args.records)
+            adopt, diffs = decide(*args.decide, records=args.records, stand_in=stand_in)
         except ValueError as error:
             parser.error(str(error))
         for task, (d, se) in diffs.items():
