@@ -34,8 +34,10 @@ experiments/results/agpo_ablations.md; the README lists the same):
 - D_q is emptied after the warm-up fit, as Algorithm 1, line 7 does; `keep_warmup_rows=true`
   (ours) keeps those rows: no difference beyond the seeds' spread (maze +0.01, s.e. 2.61;
   cartpole -0.11, s.e. 13.73), and the rule gives the tie to the paper.
-- A_q is refitted every `refit_every` updates; `refit_every_steps` counts env steps, which
-  matters where one update is 983,040 steps.
+- A_q is refitted every `refit_every` updates (5; the paper names no cadence);
+  `refit_every_steps` counts env steps instead. A refit after every update raised sparse
+  cartpole at 20 updates a run (+38.3, s.e. 15.5) but lost on the maze (-5.0, s.e. 1.8),
+  so the rule kept 5.
 - A_d reads the standardised (s, a), in which |a| dominates (`demo_action_weight`,
   `demo_inputs=state` are the alternatives).
 - PPO normalises advantages per minibatch, so with a zero reward the update barely depends
