@@ -69,7 +69,8 @@ def test_agpo_refits_quality_detector_only_on_refit_steps(demos):
     assert changed == [False, False, True, False, False, True]
     assert jax.tree.all(jax.tree.map(lambda a, b: bool(jnp.array_equal(a, b)),
                                      demo_before, state.demo_detector))  # A_d never changes
-    assert float(metrics["detector/buffer_fill"]) == pytest.approx(7 * 64 / 512)  # warm-up + 6 updates
+    # The warm-up rows left D_q after its first fit (Algorithm 1, line 7): 6 updates' rows.
+    assert float(metrics["detector/buffer_fill"]) == pytest.approx(6 * 64 / 512)
 
 
 def test_pofd_discriminator_separates_demos_from_random_actions(demos):

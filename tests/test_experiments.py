@@ -225,6 +225,15 @@ def test_fig5_cell_resumes_across_calls(tmp_path):
     assert not (tmp_path / "cell").exists()  # the finished cell leaves no progress behind
 
 
+def test_a_time_budget_leaves_a_dm_control_cell_points_to_stop_at():
+    import fig5
+    config = fig5.cell_config("cartpole_swingup", "ppo", 20_000_000, {})
+    assert config.eval_batch == 10 and fig5.resumable_batch(config) == 2
+    maze = fig5.cell_config("maze", "ppo", 2_500_000, {})
+    assert fig5.resumable_batch(maze) == maze.eval_batch == 2
+    assert fig5.resumable_batch(maze.replace(num_evals=3)) == 1
+
+
 def test_fig5_batched_evals_match_evaluating_after_each_chunk(tmp_path):
     """Evals run three at a time give the numbers of an eval after each chunk."""
     import jax
