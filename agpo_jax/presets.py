@@ -75,20 +75,30 @@ _PLAYGROUND_DMC = dict(
     n_trees=100, sample_size=256, buffer_size=65_536, buffer_insert=8_192, refit_every=5,
     bonus_scale=0.1,
 )
+# The settings each task's preset starts from, before the preset sweep's choice: the
+# sweep's candidates (experiments/preset_sweep.py) are changes to these, so that what a
+# candidate runs does not depend on which candidate is shipped.
+SOURCES: Dict[str, Dict[str, Any]] = {task: dict(p) for task, p in PRESETS.items()}
+SOURCES.update(cartpole_swingup=dict(_PLAYGROUND_DMC), cartpole_swingup_sparse=dict(_PLAYGROUND_DMC),
+               finger_spin=dict(_PLAYGROUND_DMC, discounting=0.95))
 # Cartpole with 4x more updates in the budget (batch 512, 16 minibatches: 245,760 env steps
 # per update instead of 983,040, 80 updates in 20M steps), chosen by the rule in
 # experiments/preset_sweep.py from four candidates at the resampled entropy: PPO, 5 seeds,
 # 20M steps, final eval 813 +- 26 against 662 +- 42 for Playground's settings
 # (experiments/results/presets.md). The sparse task takes its dense task's choice.
-_CARTPOLE = dict(_PLAYGROUND_DMC, batch_size=512, num_minibatches=16)
-PRESETS["cartpole_swingup"] = dict(_CARTPOLE)
-PRESETS["cartpole_swingup_sparse"] = dict(_CARTPOLE)
+PRESETS["cartpole_swingup"] = dict(SOURCES["cartpole_swingup"], batch_size=512, num_minibatches=16)
+PRESETS["cartpole_swingup_sparse"] = dict(PRESETS["cartpole_swingup"])
 # Finger spin with 16x more updates in the budget (batch 256, 8 minibatches: 61,440 env steps
 # per update instead of 983,040), chosen by the same rule from the candidates at the stored
 # entropy estimate (656 +- 46 against 470 +- 61 for Playground's settings); its candidates at
 # the resampled estimate are not all recorded yet.
-PRESETS["finger_spin"] = dict(_PLAYGROUND_DMC, discounting=0.95, batch_size=256, num_minibatches=8)
+PRESETS["finger_spin"] = dict(SOURCES["finger_spin"], batch_size=256, num_minibatches=8)
 
 
 def preset(env: str) -> Dict[str, Any]:
     return dict(PRESETS.get(env, {}))
+
+
+def source_preset(env: str) -> Dict[str, Any]:
+    """The settings `env`'s preset starts from, before the preset sweep's choice."""
+    return dict(SOURCES.get(env, {}))

@@ -39,7 +39,7 @@ ARCHIVE = os.path.join(ROOT, "experiments", "results", "presets", "sweep_rollout
 # Candidates change the sample regime first: env steps per update
 # (num_envs x unroll_length x batch_size x num_minibatches / num_envs), then epochs.
 DMC = {
-    # MuJoCo Playground's dm_control brax_ppo_config (the shipped preset): 983,040 steps/update.
+    # MuJoCo Playground's dm_control brax_ppo_config (the source settings): 983,040 steps/update.
     "playground": {},
     # The same coefficients with 4x and 16x more updates in the budget.
     "u4": dict(batch_size=512, num_minibatches=16),
@@ -47,7 +47,7 @@ DMC = {
     "u1e4": dict(batch_size=256, num_minibatches=8, update_epochs=4),
 }
 LOCOMOTION = {
-    # Brax's halfcheetah notebook settings (the shipped preset): 327,680 steps/update.
+    # Brax's halfcheetah notebook settings (the source settings): 327,680 steps/update.
     "brax": {},
     # The same with 8x more updates (40,960 steps/update).
     "u1": dict(batch_size=64, num_minibatches=32),
@@ -71,8 +71,17 @@ def record_path(task: str, candidate: str, sweep: str = SWEEP) -> str:
     return os.path.join(sweep, candidate, f"{task}__ppo.json")
 
 
+def candidate_settings(task: str, candidate: str) -> dict:
+    """The --set overrides that make the shipped preset run `candidate`: the task's source
+    settings where the shipped choice differs from them, then the candidate's changes."""
+    from agpo_jax.presets import preset, source_preset
+    shipped, source = preset(task), source_preset(task)
+    undo = {k: v for k, v in source.items() if shipped.get(k) != v}
+    return {**undo, **FAMILY[task][candidate]}
+
+
 def fig5_command(task: str, candidate: str, time_budget, progress_root) -> list:
-    overrides = FAMILY[task][candidate]
+    overrides = candidate_settings(task, candidate)
     sets = []
     for name, value in overrides.items():
         text = ",".join(map(str, value)) if isinstance(value, tuple) else str(value)

@@ -437,6 +437,20 @@ def test_shipped_presets_are_the_sweeps_recorded_choices():
             assert (list(value) if isinstance(value, tuple) else value) == recorded, (task, key)
 
 
+def test_sweep_candidates_run_the_same_settings_whichever_is_shipped():
+    import preset_sweep
+    from agpo_jax.presets import preset, source_preset
+    # Cartpole ships 4x more updates; its "playground" candidate still runs Playground's.
+    assert preset("cartpole_swingup")["batch_size"] == 512
+    assert preset_sweep.candidate_settings("cartpole_swingup", "playground") == \
+        dict(batch_size=1024, num_minibatches=32)
+    for task, family in preset_sweep.FAMILY.items():
+        assert set(preset(task)) <= set(source_preset(task)), task
+        for candidate, changes in family.items():
+            ran = {**preset(task), **preset_sweep.candidate_settings(task, candidate)}
+            assert ran == {**source_preset(task), **changes}, (task, candidate)
+
+
 def test_the_ablation_rule_adopts_only_what_it_says(tmp_path):
     """agpo_ablations.md's rule on hand-made records: better on both choosing tasks, or
     clearly better on one and within one standard error on the other."""
