@@ -222,20 +222,17 @@ def test_agpo_ablation_switches(demos):
     # An update at Playground's DM Control settings (983,040 steps, the cartpole ablations'
     # preset) crosses a multiple of 250,000 every time, so that cadence is refit_every=1's
     # schedule there (the ablation page relies on it).
+    from agpo_jax.bonuses.agpo import refit_due
     shape = dict(num_envs=2048, batch_size=1024, unroll_length=30, num_minibatches=32)
-    schedules = []
-    for cadence in (dict(refit_every_steps=250_000), dict(refit_every=1), {}):
-        config = TrainConfig(**shape, **cadence, **base)
-        bonus = make_agpo_bonus(config, demos.pairs(), OBS)
-        state, counts = bonus.init(jax.random.PRNGKey(0)), []
-        for i in range(5):
-            state, metrics = jax.jit(bonus.update)(jax.random.PRNGKey(i), state,
-                                                   random_batch(jax.random.PRNGKey(i)),
-                                                   jnp.int32(i), config.hparams())
-            counts.append(int(metrics["detector/refits"]))
-        schedules.append(counts)
-    assert schedules[0] == schedules[1] == [1, 2, 3, 4, 5]
-    assert schedules[2] == [0, 0, 0, 0, 1]  # the default, refit_every=5
+    schedules = [[bool(refit_due(TrainConfig(**shape, **cadence), u)) for u in range(200)]
+                 for cadence in (dict(refit_every_steps=250_000), dict(refit_every=1), {})]
+    assert schedules[0] == schedules[1] == [True] * 200
+    assert sum(schedules[2]) == 40 and schedules[2][:5] == [False] * 4 + [True]  # every 5th
+    # The same cadence in steps at the maze's 10,240-step updates: the schedule the metrics
+    # count above, now without a compile.
+    maze = TrainConfig(refit_every_steps=25_000, num_envs=64, batch_size=64, num_minibatches=8,
+                       unroll_length=20)
+    assert [u for u in range(8) if refit_due(maze, u)] == [2, 4, 7]
     # Algorithm 1, line 7: the warm-up rows leave D_q after its first fit.
     emptied = make_agpo_bonus(TrainConfig(keep_warmup_rows=False, **base), demos.pairs(), OBS)
     state = emptied.warmup(jax.random.PRNGKey(1), emptied.init(jax.random.PRNGKey(0)),

@@ -125,6 +125,16 @@ def score_standardized(detector, fitted: Standardized, x) -> jax.Array:
     return below.astype(jnp.float32) / n_valid
 
 
+def refit_due(config, update_index):
+    """Whether A_q is refitted after update `update_index` (0-based; a Python or traced int):
+    every refit_every updates, or with refit_every_steps, when the update crosses a multiple
+    of that many env steps."""
+    if not config.agpo.refit_every_steps:
+        return (update_index + 1) % config.agpo.refit_every == 0
+    steps, every = config.steps_per_update, config.agpo.refit_every_steps
+    return (update_index + 1) * steps // every > update_index * steps // every
+
+
 def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
     """AGPO's bonus, with A_d and A_q from `config.agpo.detector`.
 
@@ -146,14 +156,6 @@ def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
 
     def fit_quality(key, buffer):
         return fit_standardized(detector, key, buffer.data, buffer.mask, calibrate)
-
-    def refit_due(update_index):
-        """Every refit_every updates, or with refit_every_steps, when an update crosses a
-        multiple of that many env steps."""
-        if not config.agpo.refit_every_steps:
-            return (update_index + 1) % config.agpo.refit_every == 0
-        steps, every = config.steps_per_update, config.agpo.refit_every_steps
-        return (update_index + 1) * steps // every > update_index * steps // every
 
     def init(key):
         key_demo, key_quality = jax.random.split(key)
@@ -199,7 +201,7 @@ def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
         diagnostics = factors(jax.random.fold_in(key, 1), state, batch)  # before the refit
         key_insert, key_fit = jax.random.split(key)
         buffer = _insert(key_insert, state, batch)
-        refit = refit_due(update_index)
+        refit = refit_due(config, update_index)
         quality = jax.lax.cond(refit, lambda: fit_quality(key_fit, buffer),
                                lambda: state.quality_detector)
         state = state.replace(buffer=buffer, quality_detector=quality,
