@@ -89,9 +89,10 @@ STAND_IN_PAIRS = 20_000  # the size of the paper's default demo set (Table 2)
 
 
 def _build(config, pieces=False):
-    """The trainer (with `pieces`, methods.build_pieces); where the task ships no demo pool yet, its demo-using methods get a
-    stand-in set (`STAND_IN_PAIRS` Gaussian states, uniform actions): the detectors' and
-    the bonus's cost depends on the number of pairs, not on what they show."""
+    """The trainer (with `pieces`, methods.build_pieces). Where the task ships no demo pool
+    yet, its demo-using methods get a stand-in set (`STAND_IN_PAIRS` Gaussian states,
+    uniform actions): the detectors' and the bonus's cost depends on the number of pairs,
+    not on what they show."""
     import numpy as np
     from agpo_jax import demos as demo_lib
     from agpo_jax import envs
