@@ -113,6 +113,17 @@ class Eval(NamedTuple):
     train_s: float      # train seconds of the run up to the call that made it
 
 
+def default_batch(config, time_budget: Optional[float] = None) -> int:
+    """The eval batch where none is given: config.eval_batch, but under a time budget at
+    most a fifth of the evals a call, so that the budget can stop the run between calls (on
+    the DM Control presets config.eval_batch is all 10 evals: one call, nothing saved before
+    the end). The numbers are the same at any batch."""
+    if time_budget is None:
+        return config.eval_batch
+    cap = min(config.eval_batch, max(1, config.num_evals // 5))
+    return max(d for d in range(1, cap + 1) if config.num_evals % d == 0)
+
+
 def check_batch(eval_batch: int, num_evals: int) -> None:
     if eval_batch < 1 or num_evals % eval_batch:
         raise ValueError(f"eval batch {eval_batch}: give a divisor of num_evals ({num_evals})")

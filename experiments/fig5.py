@@ -75,15 +75,6 @@ def cell_config(task: str, method: str, steps: int, overrides: dict):
     return resolve({"env": task, "total_steps": steps, **overrides, **method_fields(method)})
 
 
-def resumable_batch(config) -> int:
-    """A cell's eval batch under a time budget: config.eval_batch, but at most a fifth of the
-    evals a call, so that the budget can stop the cell between calls (on the DM Control
-    presets the default batch is all 10 evals: one call, nothing saved before the end). The
-    numbers are the same at any batch."""
-    cap = min(config.eval_batch, max(1, config.num_evals // 5))
-    return max(d for d in range(1, cap + 1) if config.num_evals % d == 0)
-
-
 def programs(config, seeds, betas=None):
     """The cell's vmapped programs: (keys, hparams, in_axes of init and advance). With
     `betas`, ordered beta-major: [beta0 seed0, beta0 seed1, ..., beta1 seed0, ...]."""
@@ -124,8 +115,8 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
              progress_dir=None, t_start=None, eval_batch=0):
     """One vmapped program: `seeds` seeds, or with `betas`, every beta x `seeds` seeds.
 
-    It runs agpo_jax.loop: `eval_batch` chunks (0: config.eval_batch, or with a time budget
-    resumable_batch) and their evals per call. With `progress_dir` it checkpoints after every call (without the env states:
+    It runs agpo_jax.loop: `eval_batch` chunks (0: loop.default_batch) and their evals per
+    call. With `progress_dir` it checkpoints after every call (without the env states:
     a resumed cell starts fresh episodes) and resumes from there; with `time_budget`
     (seconds since `t_start`) it stops before a call that would not fit and returns None.
     The cell's record is written only when all evals are done."""
@@ -137,7 +128,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     from agpo_jax.methods import build
 
     config = cell_config(task, method, steps, overrides)
-    batch = eval_batch or (config.eval_batch if time_budget is None else resumable_batch(config))
+    batch = eval_batch or loop.default_batch(config, time_budget)
     loop.check_batch(batch, config.num_evals)  # before any compile
     trainer = build(config)
     keys, hparams, in_axes = programs(config, seeds, betas)

@@ -29,7 +29,8 @@ RUNS = {"agpo": ["--method", "agpo"], "agpo-ocsvm": ["--method", "agpo", "--dete
         "pofd": ["--method", "pofd"], "rnd": ["--method", "rnd"]}
 
 
-def final_evals(metrics_csv: str, seeds: int) -> list:
+def final_evals(metrics_csv: str, seeds: int) -> tuple:
+    """(the last eval's task return per seed, its env step) from a run's metrics.csv."""
     with open(metrics_csv) as f:
         last = list(csv.DictReader(f))[-1]
     return [float(last[f"task_return_seed{i}"]) for i in range(seeds)], int(last["step"])

@@ -80,7 +80,7 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
     from agpo_jax import loop
     from agpo_jax.methods import build
 
-    batch = eval_batch or config.eval_batch
+    batch = eval_batch or loop.default_batch(config, time_budget)
     loop.check_batch(batch, config.num_evals)  # before any compile
     trainer = build(config, env=env)
     keys = jax.random.split(jax.random.PRNGKey(config.seed), seeds)

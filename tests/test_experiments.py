@@ -227,11 +227,13 @@ def test_fig5_cell_resumes_across_calls(tmp_path):
 
 def test_a_time_budget_leaves_a_dm_control_cell_points_to_stop_at():
     import fig5
+    from agpo_jax.loop import default_batch
     config = fig5.cell_config("cartpole_swingup", "ppo", 20_000_000, {})
-    assert config.eval_batch == 10 and fig5.resumable_batch(config) == 2
+    assert config.eval_batch == 10 and default_batch(config, 480) == 2
+    assert default_batch(config) == config.eval_batch  # no budget: the config's batch
     maze = fig5.cell_config("maze", "ppo", 2_500_000, {})
-    assert fig5.resumable_batch(maze) == maze.eval_batch == 2
-    assert fig5.resumable_batch(maze.replace(num_evals=3)) == 1
+    assert default_batch(maze, 480) == maze.eval_batch == 2
+    assert default_batch(maze.replace(num_evals=3), 480) == 1
 
 
 def test_fig5_batched_evals_match_evaluating_after_each_chunk(tmp_path):
