@@ -527,3 +527,34 @@ def test_main_job_records_each_method_and_overwrites_nothing(tmp_path, capsys):
     with pytest.raises(SystemExit):  # a second run would overwrite the record
         main_job.main(["--methods", "ppo", "--out", str(tmp_path)])
     assert "nothing is overwritten" in capsys.readouterr().err
+
+
+def test_targets_reads_both_measures_and_refuses_bad_folders(tmp_path, capsys):
+    """targets.py on hand-made records: finals and the last chunk's training return, each
+    comparison's difference and standard error, and a one-line error for a bad folder."""
+    sys.path.insert(0, os.path.join(ROOT, "experiments", "analysis"))
+    import targets
+
+    def cell(folder, method, finals, train):
+        folder.mkdir(exist_ok=True)
+        record = {"method": method, "task_return": [[0.0] * 4, finals],
+                  "diagnostics": {"train/episode_return": [[None] * 4, train]}}
+        with open(folder / f"task__{method}.json", "w") as f:
+            json.dump(record, f)
+
+    cell(tmp_path / "c", "ppo", [0.0, 0.0, 10.0, 10.0], [5.0, 5.0, 5.0, 5.0])
+    cell(tmp_path / "c", "rnd", [0.0, 0.0, 0.0, 0.0], [None, 1.0, 1.0, 1.0])
+    cell(tmp_path / "a", "agpo-iforest", [10.0, 10.0, 10.0, 10.0], [5.0, 5.0, 5.0, 5.0])
+    cells = targets.load([tmp_path / "c", tmp_path / "a"], "task", reached=0.0)
+    assert cells["ppo"]["reached"] == 2 and cells["agpo-iforest"]["reached"] == 4
+    found = {(l, r, m): (d, se) for l, r, m, d, se in targets.comparisons(cells)}
+    assert found[("agpo-iforest", "ppo", "final")] == pytest.approx((5.0, 2.5))
+    assert found[("agpo-iforest", "ppo", "train")] == pytest.approx((0.0, 0.0))
+    assert found[("rnd", "ppo", "train")] == pytest.approx((-4.0, 0.0))  # the None is left out
+    text = targets.table(cells, source1=20.0)
+    assert "| agpo-iforest | 10.0 ± 0.0 | 4 of 4 | 5.0 ± 0.0 | 50% |" in text
+    assert "| agpo-iforest − ppo | final | +5.0 (2.5) | clear |" in text
+    with pytest.raises(SystemExit):
+        targets.main(["--task", "task", "--agpo", str(tmp_path / "none"), "--contenders",
+                      str(tmp_path / "c"), "--source1", "1"])
+    assert "is not a folder" in capsys.readouterr().err

@@ -1,0 +1,108 @@
+"""Where AGPO stands against its contenders on one task, read from the cells' records.
+
+    python experiments/analysis/targets.py --task cartpole_swingup_sparse \\
+        --agpo "experiments/results/agpo_ablations_u4/cartpole_swingup_sparse/SETTING" \\
+        --contenders experiments/results/contenders_u4 --source1 716.7
+
+One row per method: the final deterministic eval (mean ± std over seeds, and the seeds
+above `--reached`), the training rollouts' episode return in the last chunk (the
+stochastic policy that learns, which a failing deterministic eval does not show) and the
+final mean as a share of Source 1's return. Then each AGPO detector against each
+contender, and RND against PPO, as a difference of means with its standard error, on both
+measures; "clear" marks a difference larger than its standard error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import os
+from typing import Dict
+
+import numpy as np
+
+AGPO = ("agpo-iforest", "agpo-ocsvm")
+CONTENDERS = ("ppo", "ppo_bc", "pofd", "rnd")
+
+
+def summary(record: dict, reached: float) -> dict:
+    """Per-seed finals of a Fig. 5 record, and its last chunk's training episode return."""
+    final = np.asarray(record["task_return"][-1], float)
+    chunks = record.get("diagnostics", {}).get("train/episode_return") or [[np.nan] * len(final)]
+    train = np.asarray([np.nan if v is None else v for v in chunks[-1]], float)
+    return dict(final=final, train=train, reached=int((final > reached).sum()), seeds=len(final))
+
+
+def load(folders, task: str, reached: float) -> Dict[str, dict]:
+    """{method: summary} of every `<task>__<method>.json` in the folders (a later folder's
+    record of a method replaces an earlier one's)."""
+    cells = {}
+    for folder in folders:
+        for path in sorted(glob.glob(os.path.join(folder, f"{task}__*.json"))):
+            with open(path) as f:
+                record = json.load(f)
+            cells[record["method"]] = summary(record, reached)
+    return cells
+
+
+def difference(a: np.ndarray, b: np.ndarray):
+    """(mean(a) − mean(b), its standard error), std over seeds as the tables print it."""
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    return float(a.mean() - b.mean()), float(np.sqrt(a.var() / len(a) + b.var() / len(b)))
+
+
+def comparisons(cells: Dict[str, dict]):
+    """(left, right, measure, difference, standard error) for the issue's comparisons."""
+    pairs = [(a, c) for a in AGPO for c in CONTENDERS if a in cells and c in cells]
+    if "rnd" in cells and "ppo" in cells:
+        pairs.append(("rnd", "ppo"))
+    for left, right in pairs:
+        for measure in ("final", "train"):
+            yield (left, right, measure, *difference(cells[left][measure], cells[right][measure]))
+
+
+def _stat(x: np.ndarray) -> str:
+    x = x[np.isfinite(x)]
+    return f"{x.mean():.1f} ± {x.std():.1f}" if len(x) else "–"
+
+
+def table(cells: Dict[str, dict], source1: float) -> str:
+    lines = ["| method | final eval | seeds at the reward | training return, last chunk | "
+             "share of Source 1 |", "|---|---:|---:|---:|---:|"]
+    for method in CONTENDERS + AGPO:
+        if method in cells:
+            c = cells[method]
+            lines.append(f"| {method} | {_stat(c['final'])} | {c['reached']} of {c['seeds']} | "
+                         f"{_stat(c['train'])} | {100 * c['final'].mean() / source1:.0f}% |")
+    lines += ["", "| comparison | measure | difference (s.e.) | |", "|---|---|---:|---|"]
+    for left, right, measure, d, se in comparisons(cells):
+        lines.append(f"| {left} − {right} | {measure} | {d:+.1f} ({se:.1f}) | "
+                     f"{'clear' if abs(d) > se else 'within the spread'} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--task", required=True)
+    parser.add_argument("--agpo", required=True, metavar="DIR", help="folder of AGPO's records")
+    parser.add_argument("--contenders", required=True, metavar="DIR",
+                        help="folder of the contenders' records")
+    parser.add_argument("--source1", type=float, required=True,
+                        help="Source 1's return on the task (the share's denominator)")
+    parser.add_argument("--reached", type=float, default=0.0,
+                        help="a seed is at the reward when its final eval is above this")
+    args = parser.parse_args(argv)
+    for folder in (args.agpo, args.contenders):
+        if not os.path.isdir(folder):
+            parser.error(f"{folder} is not a folder")
+    if args.source1 == 0:
+        parser.error("--source1 must not be 0")
+    cells = load([args.contenders, args.agpo], args.task, args.reached)
+    if not cells:
+        parser.error(f"no {args.task}__*.json records in {args.agpo} or {args.contenders}")
+    print(table(cells, args.source1))
+
+
+if __name__ == "__main__":
+    main()
