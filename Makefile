@@ -35,11 +35,14 @@ test-gpu: $(STAMP)
 	$(BIN)/python -m pytest -q -m gpu
 
 # Videos (python -m agpo_jax.play RUN --video out.mp4): MuJoCo's renderer needs an OpenGL
-# context (EGL where the machine has it, else OSMesa: MUJOCO_GL=osmesa) and mp4 needs ffmpeg.
-# Debian's packages; .gif and Brax's .html viewer need neither ffmpeg nor this target.
-video-deps:
-	(apt-get update -q && apt-get install -y -q libosmesa6 libegl1 ffmpeg) || \
-	  (sudo apt-get update -q && sudo apt-get install -y -q libosmesa6 libegl1 ffmpeg)
+# context (EGL where the machine has it, else OSMesa: MUJOCO_GL=osmesa) and mp4 needs an
+# ffmpeg: the imageio-ffmpeg wheel's (no root needed), and EGL/OSMesa from Debian's packages
+# where apt can install them. .gif needs no ffmpeg; Brax's .html viewer neither.
+video-deps: $(STAMP)
+	$(BIN)/python -m pip install -q -e ".[test,video]"
+	(apt-get update -q && apt-get install -y -q libosmesa6 libegl1) || \
+	  (sudo apt-get update -q && sudo apt-get install -y -q libosmesa6 libegl1) || \
+	  echo "video-deps: apt could not install EGL/OSMesa here; the renderer uses what the machine has"
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

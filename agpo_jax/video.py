@@ -5,8 +5,9 @@
 
 `.mp4` and `.gif` are drawn by MuJoCo's renderer from each step's qpos (with
 `MUJOCO_GL=egl` on a GPU machine; on a CPU, Mesa's EGL or `MUJOCO_GL=osmesa`;
-`make video-deps` installs OSMesa and ffmpeg from Debian's packages). `.mp4` is encoded
-by ffmpeg through mediapy, `.gif` by Pillow. `.html` is Brax's own viewer
+`make video-deps` installs OSMesa and EGL from Debian's packages, and imageio-ffmpeg).
+`.mp4` is encoded by ffmpeg through mediapy (the one on PATH, else imageio-ffmpeg's), `.gif`
+by Pillow. `.html` is Brax's own viewer
 (`brax.io.html.render`), which needs no OpenGL here (the page loads Brax's viewer script
 from a CDN when opened). `check(path, env_name)` says what
 cannot work before anything is compiled.
@@ -14,8 +15,10 @@ cannot work before anything is compiled.
 
 from __future__ import annotations
 
+import copy
 import os
 import shutil
+import sys
 from typing import Any, Callable, List, NamedTuple, Optional
 
 import numpy as np
@@ -59,14 +62,51 @@ def check(path: str, env_name: str) -> None:
     if suffix == ".html" and playground:
         raise VideoError(f"--video {path}: Brax's HTML viewer shows Brax tasks only; "
                          f"{env_name} is a Playground task: give .mp4 or .gif")
-    if suffix == ".mp4" and shutil.which("ffmpeg") is None:
-        raise VideoError(f"--video {path}: ffmpeg is not on PATH (make video-deps installs it); "
-                         f"or give a .gif")
+    if suffix == ".mp4" and ffmpeg() is None:
+        raise VideoError(f"--video {path}: ffmpeg is not on PATH and imageio-ffmpeg is not "
+                         f"installed (make video-deps installs it); or give a .gif")
+    if suffix in (".mp4", ".gif"):
+        _check_gl(path)
     folder = existing = os.path.dirname(os.path.abspath(path))
     while not os.path.isdir(existing):  # the folders still to be made go where this one is
         existing = os.path.dirname(existing)
     if not os.access(existing, os.W_OK):
         raise VideoError(f"--video {path}: {folder} is not writable")
+
+
+def ffmpeg() -> Optional[str]:
+    """The ffmpeg that .mp4 is encoded with: the one on PATH, else the binary the
+    imageio-ffmpeg wheel ships (which needs no system package)."""
+    found = shutil.which("ffmpeg")
+    if found is None:
+        try:
+            import imageio_ffmpeg
+        except ImportError:
+            return None
+        found = imageio_ffmpeg.get_ffmpeg_exe()
+    return found
+
+
+def _check_gl(path: str) -> None:
+    """Opens and frees a tiny OpenGL context, so that a machine without one is told so
+    before a policy is trained or rolled out rather than after."""
+    backend = os.environ.get("MUJOCO_GL", "(unset)")
+    reason, hook = None, sys.unraisablehook
+    sys.unraisablehook = lambda unraisable: None  # a half-made context's __del__ raises too
+    try:
+        from mujoco.rendering.classic import gl_context  # the class mujoco.Renderer uses
+
+        context = gl_context.GLContext(8, 8)
+        context.make_current()
+        context.free()
+    except Exception as error:  # ImportError, RuntimeError, mujoco.FatalError: all one line
+        reason = " ".join(str(error).split()) or type(error).__name__
+    finally:
+        sys.unraisablehook = hook
+    if reason is not None:  # raised here, so the failed context is gone with its traceback
+        raise VideoError(f"--video {path}: MuJoCo cannot open an OpenGL context "
+                         f"(MUJOCO_GL={backend}): {reason}; make video-deps installs "
+                         f"EGL and OSMesa, or give .html for a Brax task")
 
 
 def recorder(env, act: Callable, length: Optional[int] = None) -> Callable:
@@ -129,13 +169,37 @@ def _camera(model, camera: Optional[str]):
     return "track" if "track" in names else -1
 
 
+FLOOR_HALF_SIZE = 2000.0  # metres: more than a 1000-step episode at a runner's speed
+
+
+def _drawing_model(model):
+    """A copy of `model` whose finite floor planes reach FLOOR_HALF_SIZE, their texture
+    scaled to keep its squares' size. HalfCheetah's floor is 40 m across its half-size, which
+    a good policy leaves within seconds; past it the runner would float in grey. Only the
+    drawing uses the copy: the frames' poses come from the recorded episode."""
+    import mujoco
+
+    model = copy.deepcopy(model)
+    planes = np.flatnonzero((model.geom_type == mujoco.mjtGeom.mjGEOM_PLANE)
+                            & (model.geom_size[:, 0] > 0)
+                            & (model.geom_size[:, 0] < FLOOR_HALF_SIZE))
+    for geom in planes:
+        factor = FLOOR_HALF_SIZE / model.geom_size[geom, 0]
+        model.geom_size[geom, :2] *= factor
+        material = model.geom_matid[geom]
+        users = np.flatnonzero(model.geom_matid == material)
+        if material >= 0 and not model.mat_texuniform[material] and set(users) <= {geom}:
+            model.mat_texrepeat[material] *= factor
+    return model
+
+
 def frames(env, episode: Episode, height: int = 240, width: int = 320,
            camera: Optional[str] = None) -> List[np.ndarray]:
     """[H, W, 3] uint8 images, one per recorded step, by MuJoCo's renderer."""
     import mujoco
 
     kind, inner = _backend(env)
-    model = inner.sys.mj_model if kind == "brax" else inner.mj_model
+    model = _drawing_model(inner.sys.mj_model if kind == "brax" else inner.mj_model)
     renderer = mujoco.Renderer(model, height=height, width=width)
     view = _camera(model, camera)
     data = mujoco.MjData(model)
@@ -175,5 +239,6 @@ def write(path: str, env, episode: Episode, fps: Optional[float] = None, **rende
         return path
     import mediapy
 
+    mediapy.set_ffmpeg(ffmpeg() or "ffmpeg")
     mediapy.write_video(path, images, fps=fps)
     return path

@@ -1,5 +1,6 @@
 import csv
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -173,6 +174,7 @@ def test_play_source_plays_the_shipped_demonstrator(capsys, monkeypatch):
 def test_bad_video_flags_fail_before_compile(argv, message, capsys, tmp_path, monkeypatch):
     import shutil
     monkeypatch.setattr(shutil, "which", lambda name, *a, **k: None)  # a machine without ffmpeg
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # nor imageio-ffmpeg's
     with pytest.raises(SystemExit) as info:
         cli.main(argv + ["--method", "ppo", "--out", str(tmp_path / "run")])
     err = capsys.readouterr().err
