@@ -209,3 +209,11 @@ def run(program: Program, *, on_eval: Optional[Callable[[Eval], None]] = None,
         if checkpointer and (done // every != (done - batch) // every or done >= last):
             saved = save()
     return Ran(state, done, done == program.num_evals, train_s, out_of_time)
+
+
+def run_or_exit(program: Program, **options) -> Ran:
+    """`run` for a script: a run that went non-finite exits with its one-line error."""
+    try:
+        return run(program, **options)
+    except Diverged as error:
+        raise SystemExit(f"error: {error}") from None

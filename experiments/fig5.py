@@ -152,12 +152,9 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
               f"{np.mean(cell['rows'][-1]['task_return']):.1f} ({evaluation.train_s:.0f} s)",
               flush=True)
 
-    try:
-        ran = loop.run(program, on_eval=each_eval, checkpointer=saver,
-                       to_save=lambda: ({"cell": cell}, None), time_budget=time_budget,
-                       t_start=t_start)
-    except loop.Diverged as error:
-        raise SystemExit(f"error: {error}") from None
+    ran = loop.run_or_exit(program, on_eval=each_eval, checkpointer=saver,
+                           to_save=lambda: ({"cell": cell}, None), time_budget=time_budget,
+                           t_start=t_start)
     if not ran.complete:
         print(f"stopping after eval {ran.done} of {config.num_evals}: the time budget of "
               f"{time_budget:.0f} s is near; run the same command again (carrying "

@@ -110,12 +110,9 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
         log(f"step {step:>11,}  {seeds * step / max(evaluation.train_s, 1e-9):>10,.0f} "
             f"steps/s  eval {' '.join(f'{r:9.1f}' for r in returns)}  mean {returns.mean():9.1f}")
 
-    try:
-        ran = loop.run(program, on_eval=each_eval, checkpointer=saver,
-                       to_save=lambda: ({"demos": meta}, kept), time_budget=time_budget,
-                       t_start=t_start)
-    except loop.Diverged as error:
-        raise SystemExit(f"error: {error}") from None
+    ran = loop.run_or_exit(program, on_eval=each_eval, checkpointer=saver,
+                           to_save=lambda: ({"demos": meta}, kept), time_budget=time_budget,
+                           t_start=t_start)
     if ran.out_of_time:
         log(f"stopping training after {ran.done} evals: the time budget of {time_budget} s is near")
     snapshots = [jax.tree.map(lambda x, e=e: x[e], kept) for e in range(ran.done)]

@@ -369,3 +369,19 @@ def test_unknown_brax_and_playground_names_are_one_line(capsys, tmp_path):
     # AGPO, POfD and BC need demonstrations; none ship for these.
     fails_with(["--env", "brax:ant", "--method", "agpo", "--out", str(tmp_path / "r")],
                "no demonstrations ship for env 'brax:ant' yet; pass your own with --demos", capsys)
+
+
+def test_a_script_whose_run_diverges_exits_with_one_line():
+    """loop.run_or_exit (fig5, make_demos): the guard's message as the exit's, no traceback."""
+    from agpo_jax import loop
+
+    bad = {"guard/fault": np.array([[0, 2]]), "guard/fault_update": np.array([[0, 7]]),
+           "guard/nonfinite_share": np.zeros((1, 2))}
+    program = loop.Program(call=lambda state, hparams: (state, bad, {}), state={}, hparams=None,
+                           eval_batch=1, num_evals=2, done=0, meta={}, extras=None, compile_s=0.0)
+    with pytest.raises(SystemExit) as info:
+        loop.run_or_exit(program)
+    message = str(info.value.code)
+    assert message.startswith("error: non-finite ") and "at update 7;" in message
+    assert message.endswith("(during eval 1)")
+    assert "\n" not in message
