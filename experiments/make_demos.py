@@ -120,7 +120,7 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
         resumed=program.done > 0, complete=ran.complete)
 
 
-def main(argv=None):
+def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", default="halfcheetah", choices=TASKS + ("maze",))
     parser.add_argument("--out", required=True, help="folder for the pool, sources and logs")
@@ -142,20 +142,18 @@ def main(argv=None):
                              "config.eval_batch)")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="config overrides, e.g. total_steps=... (recorded in the json)")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def _config(args, parser):
+    """(task, episodes per source, TrainConfig) of the flags, checked before any compile."""
+    from agpo_jax import demos as demo_lib
+    from agpo_jax.config import TrainConfig, parse_assignments
+    from agpo_jax.loop import check_batch
+    from agpo_jax.presets import preset
+
     if args.eval_batch < 0:
         parser.error(f"--eval-batch {args.eval_batch}: give a positive count, or 0 for auto")
-    t_start = time.time()
-
-    import jax
-
-    from agpo_jax import demos as demo_lib
-    from agpo_jax import envs
-    from agpo_jax.config import TrainConfig, parse_assignments
-    from agpo_jax.demos import collect, policies
-    from agpo_jax.presets import preset
-    from agpo_jax.loop import check_batch
-
     task = "maze" if args.tiny else args.task
     counts = [int(c) for c in args.counts.split(",")] if args.counts else list(demo_lib.POOL_COUNTS)
     values = dict(preset(task), env=task, method="ppo", num_evals=args.num_evals)
@@ -169,11 +167,99 @@ def main(argv=None):
         values.update(parse_assignments(args.set))
     except ValueError as error:
         parser.error(f"--set: {error}")
-    config = TrainConfig(**values)  # checked here, before any compile
+    config = TrainConfig(**values)
     try:
         check_batch(args.eval_batch or config.eval_batch, config.num_evals)
     except ValueError as error:
         parser.error(f"--eval-batch: {error}")
+    return task, counts, config
+
+
+def _rescore(env, act, snapshots, seeds: int, episodes: int, episode_length: int, log):
+    """[evals, seeds] mean returns of every snapshot over `episodes` fresh episodes."""
+    import jax
+
+    from agpo_jax.demos import collect
+
+    t = time.time()
+    scorer = collect.make_collector(env, act, episodes, episode_length)
+    rescored = np.zeros((len(snapshots), seeds))
+    for e, snapshot in enumerate(snapshots):
+        for s in range(seeds):
+            snap = jax.tree.map(lambda x: x[s], snapshot)
+            traj = collect.split_episodes(*scorer(snap, jax.random.PRNGKey(e * 97 + s)))
+            rescored[e, s] = traj.returns.mean()
+    log(f"rescored {rescored.size} snapshots over {episodes} episodes each in "
+        f"{time.time() - t:.0f} s; returns {rescored.min():.1f} .. {rescored.max():.1f}")
+    return rescored
+
+
+def _roll_out_sources(collector, snapshots, chosen, rows, eval_returns, key):
+    """(each chosen (eval, seed) snapshot's episodes, best first by these episodes' returns,
+    and the key after them). Source 1 is the best by what is rolled out here; the pool keeps
+    that order."""
+    import jax
+
+    from agpo_jax.demos import collect
+
+    sources = []
+    for e, s in chosen:
+        params, stats = jax.tree.map(lambda x: x[s], snapshots[e])
+        key, sub = jax.random.split(key)
+        t = time.time()
+        traj = collect.split_episodes(*collector((params, stats), sub))
+        sources.append(dict(params=params, stats=stats, traj=traj, eval_index=e, seed=s,
+                            env_steps=rows[e][0], eval_return=float(eval_returns[e, s]),
+                            rollout_s=time.time() - t))
+    return sorted(sources, key=lambda src: -src["traj"].returns.mean()), key
+
+
+def _pool_of(sources, counts, log):
+    """(obs, actions, source ids, returns, the header's sources) of the first `counts[k]`
+    episodes of each source."""
+    obs, actions, source_ids, returns, header_sources = [], [], [], [], []
+    for k, (src, n) in enumerate(zip(sources, counts)):
+        r = src["traj"].returns[:n]
+        obs += src["traj"].obs[:n]
+        actions += src["traj"].actions[:n]
+        source_ids += [k] * n
+        returns += r.tolist()
+        header_sources.append(dict(
+            name=f"Source {k + 1}: PPO seed {src['seed']} at {src['env_steps']:,} env steps",
+            mean_return=float(r.mean()), std_return=float(r.std()), episodes=int(n),
+            seed=int(src["seed"]), env_steps=int(src["env_steps"]),
+            eval_return=src["eval_return"]))
+        log(f"Source {k + 1}: seed {src['seed']} at {src['env_steps']:>11,} steps  "
+            f"return {r.mean():9.2f} +- {r.std():7.2f} over {n} episodes "
+            f"(eval {src['eval_return']:.1f})")
+    return obs, actions, source_ids, returns, header_sources
+
+
+def _check_distinct(sources, counts, tiny: bool, log) -> None:
+    means = [src["traj"].returns[:n].mean() for src, n in zip(sources, counts)]
+    if all(a > b for a, b in zip(means, means[1:])):
+        return
+    problem = (f"the chosen sources are not of distinct quality (pool means "
+               f"{', '.join(f'{m:.1f}' for m in means)})")
+    if not tiny:  # the smoke run trains too little to tell its sources apart
+        raise SystemExit(f"make_demos: {problem}; nothing written. Run again with the same "
+                         f"--out (training resumes as done) and --rescore-episodes 50, or "
+                         f"more seeds.")
+    log(f"--tiny: {problem}; written anyway")
+
+
+def main(argv=None):
+    parser = _parser()
+    args = parser.parse_args(argv)
+    t_start = time.time()
+    task, counts, config = _config(args, parser)
+
+    import jax
+
+    from agpo_jax import demos as demo_lib
+    from agpo_jax import envs
+    from agpo_jax.demos import collect, policies
+
     os.makedirs(args.out, exist_ok=True)
     log_file = open(os.path.join(args.out, f"{task}_make_demos.log"), "a")
 
@@ -202,67 +288,26 @@ def main(argv=None):
                          policy_hidden=list(config.ppo.policy_hidden),
                          normalize_observations=config.ppo.normalize_observations)
     act = policies.policy_act(policy_header)
-    pick = lambda tree, s: jax.tree.map(lambda x: x[s], tree)
     rescored = None
     if args.rescore_episodes:
-        t = time.time()
-        scorer = collect.make_collector(env, act, args.rescore_episodes, episode_length)
-        rescored = np.zeros_like(eval_returns)
-        for e, snapshot in enumerate(snapshots):
-            for s in range(args.seeds):
-                traj = collect.split_episodes(*scorer(pick(snapshot, s), jax.random.PRNGKey(e * 97 + s)))
-                rescored[e, s] = traj.returns.mean()
-        log(f"rescored {rescored.size} snapshots over {args.rescore_episodes} episodes each in "
-            f"{time.time() - t:.0f} s; returns {rescored.min():.1f} .. {rescored.max():.1f}")
+        rescored = _rescore(env, act, snapshots, args.seeds, args.rescore_episodes,
+                            episode_length, log)
         eval_returns = rescored
-    chosen = choose_sources(eval_returns)
 
     # Roll every source out with one compiled program: params are an argument.
-    episodes = max(max(counts), args.check_episodes)
-    collector = collect.make_collector(env, act, episodes, episode_length)
+    collector = collect.make_collector(env, act, max(max(counts), args.check_episodes),
+                                       episode_length)
     key = jax.random.PRNGKey(1000 + config.seed)
-    sources = []
-    for k, (e, s) in enumerate(chosen):
-        params, stats = pick(snapshots[e], s)
-        key, sub = jax.random.split(key)
-        t = time.time()
-        traj = collect.split_episodes(*collector((params, stats), sub))
-        sources.append(dict(params=params, stats=stats, traj=traj, eval_index=e, seed=s,
-                            env_steps=rows[e][0], eval_return=float(eval_returns[e, s]),
-                            rollout_s=time.time() - t))
-    # Source 1 is the best by the episodes rolled out here; the pool must keep that order.
-    sources.sort(key=lambda src: -src["traj"].returns.mean())
-    pool_returns = [src["traj"].returns[:n] for src, n in zip(sources, counts)]
-    pool_means = [r.mean() for r in pool_returns]
-    if not all(a > b for a, b in zip(pool_means, pool_means[1:])):
-        problem = (f"the chosen sources are not of distinct quality (pool means "
-                   f"{', '.join(f'{m:.1f}' for m in pool_means)})")
-        if not args.tiny:  # the smoke run trains too little to tell its sources apart
-            raise SystemExit(f"make_demos: {problem}; nothing written. Run again with the same "
-                             f"--out (training resumes as done) and --rescore-episodes 50, or "
-                             f"more seeds.")
-        log(f"--tiny: {problem}; written anyway")
-    obs, actions, source_ids, returns, header_sources = [], [], [], [], []
-    for k, (src, n, r) in enumerate(zip(sources, counts, pool_returns)):
-        obs += src["traj"].obs[:n]
-        actions += src["traj"].actions[:n]
-        source_ids += [k] * n
-        returns += r.tolist()
-        header_sources.append(dict(
-            name=f"Source {k + 1}: PPO seed {src['seed']} at {src['env_steps']:,} env steps",
-            mean_return=float(r.mean()), std_return=float(r.std()), episodes=int(n),
-            seed=int(src["seed"]), env_steps=int(src["env_steps"]),
-            eval_return=src["eval_return"]))
-        log(f"Source {k + 1}: seed {src['seed']} at {src['env_steps']:>11,} steps  "
-            f"return {r.mean():9.2f} +- {r.std():7.2f} over {n} episodes "
-            f"(eval {src['eval_return']:.1f})")
+    sources, key = _roll_out_sources(collector, snapshots, choose_sources(eval_returns), rows,
+                                eval_returns, key)
+    _check_distinct(sources, counts, args.tiny, log)
+    obs, actions, source_ids, returns, header_sources = _pool_of(sources, counts, log)
     made_by = f"python experiments/make_demos.py {' '.join(sys.argv[1:] if argv is None else argv)}"
     header = dict(env=task, sources=header_sources, made_by=made_by, device=device,
                   date=datetime.date.today().isoformat(), commit=commit(),
                   ppo_steps_per_seed=int(rows[-1][0]), ppo_seeds=args.seeds)
-    pool = demo_lib.from_trajectories(obs, actions, source_ids, returns, header)
     pool_file = os.path.join(args.out, f"{task}_pool.npz")
-    demo_lib.save(pool_file, pool)
+    demo_lib.save(pool_file, demo_lib.from_trajectories(obs, actions, source_ids, returns, header))
     policy_header["sources"] = header_sources
     sources_file = os.path.join(args.out, f"{task}_sources.npz")
     policies.save_policies(sources_file, policy_header, [s["params"] for s in sources],
