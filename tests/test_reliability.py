@@ -293,29 +293,54 @@ def _rows(out):
 
 # ---- every kind of task through the CLI ----
 
-@pytest.mark.slow
-@pytest.mark.parametrize("task", ["brax:ant", "playground:AcrobotSwingup"])
-def test_mjx_tasks_train_checkpoint_and_resume(task, tmp_path):
-    """A Brax and a Playground env, by name. MJX states hold zero-size arrays, which orbax
-    will not write on their own. (The registered tasks take the same two classes.)"""
-    method = "ppo"  # no demos ship for these
-    out = str(tmp_path / "run")
-    argv = ["--env", task, "--method", method, "--num-envs", "8", "--batch-size", "8",
+def _any_task_argv(task):
+    """A few PPO updates (no demos ship for these tasks) at the smallest sizes."""
+    return ["--env", task, "--method", "ppo", "--num-envs", "8", "--batch-size", "8",
             "--num-minibatches", "2", "--unroll-length", "4", "--update-epochs", "1",
             "--steps", "256", "--num-evals", "2", "--num-eval-envs", "2", "--episode-length", "20",
-            "--n-trees", "4", "--buffer-size", "64", "--buffer-insert", "16",
             "--policy-hidden", "8", "--value-hidden", "8", "--quiet", "--no-plot"]
-    cli.run(argv + ["--out", out, "--stop-after", "1"])
-    assert checkpoint.latest_step(os.path.join(out, "checkpoints")) == 1
-    result = cli.run(["--out", out, "--resume", "--quiet", "--no-plot",
-                      "--video-every", "0", "--video-format", "gif"])
-    assert [r["step"] for r in result["rows"]] == [128 + 32, 256 + 32]
-    assert checkpoint.latest_step(os.path.join(out, "checkpoints")) == 2
+
+
+def _assert_the_last_eval_was_drawn(out):
     from PIL import Image  # MuJoCo's renderer drew the last eval's episode
     with Image.open(os.path.join(out, "videos", "eval_002.gif")) as gif:
         # the first state, then each step until the episode ends (20 at most; ant can fall)
         assert 2 <= gif.n_frames <= 21 and gif.size == (320, 240)
         assert np.asarray(gif.convert("RGB")).std() > 10
+
+
+@pytest.mark.slow
+def test_a_playground_task_by_name_trains_checkpoints_and_resumes(tmp_path):
+    """MJX states hold zero-size arrays, which orbax will not write on their own. (The
+    registered Playground tasks take the same class.)"""
+    out = str(tmp_path / "run")
+    cli.run(_any_task_argv("playground:AcrobotSwingup") + ["--out", out, "--stop-after", "1"])
+    assert checkpoint.latest_step(os.path.join(out, "checkpoints")) == 1
+    result = cli.run(["--out", out, "--resume", "--quiet", "--no-plot",
+                      "--video-every", "0", "--video-format", "gif"])
+    assert [r["step"] for r in result["rows"]] == [128 + 32, 256 + 32]
+    assert checkpoint.latest_step(os.path.join(out, "checkpoints")) == 2
+    _assert_the_last_eval_was_drawn(out)
+
+
+@pytest.mark.slow
+def test_a_brax_task_by_name_trains_and_its_checkpoint_restores(tmp_path):
+    """brax:ant for a few updates, then its checkpoint read back by load_policy: the whole
+    train state, the MJX state's zero-size arrays included, without a second compile of
+    the training (the Playground test above resumes one). The registered Brax tasks take
+    the same class."""
+    from agpo_jax.api import load_policy
+
+    out = str(tmp_path / "run")
+    result = cli.run(_any_task_argv("brax:ant") + ["--out", out, "--video-every", "0",
+                                                    "--video-format", "gif"])
+    assert [r["step"] for r in result["rows"]] == [128 + 32, 256 + 32]
+    assert checkpoint.latest_step(os.path.join(out, "checkpoints")) == 2
+    _assert_the_last_eval_was_drawn(out)
+    env = envs.make("brax:ant")
+    action = np.asarray(load_policy(out)(jnp.zeros((3, env.observation_size))))
+    assert action.shape == (3, env.action_size) and np.isfinite(action).all()
+    assert np.abs(action).max() <= 1
 
 
 # ---- demo files ----
