@@ -187,8 +187,8 @@ def _drawing_model(model):
         factor = FLOOR_HALF_SIZE / model.geom_size[geom, 0]
         model.geom_size[geom, :2] *= factor
         material = model.geom_matid[geom]
-        users = np.flatnonzero(model.geom_matid == material)
-        if material >= 0 and not model.mat_texuniform[material] and set(users) <= {geom}:
+        only_this_floor = (model.geom_matid == material).sum() == 1
+        if material >= 0 and only_this_floor and not model.mat_texuniform[material]:
             model.mat_texrepeat[material] *= factor
     return model
 

@@ -175,6 +175,13 @@ def _config(args, parser):
     return task, counts, config
 
 
+def _of_seed(tree, seed: int):
+    """One seed's part of a snapshot whose leaves are [seeds, ...]."""
+    import jax
+
+    return jax.tree.map(lambda x: x[seed], tree)
+
+
 def _rescore(env, act, snapshots, seeds: int, episodes: int, episode_length: int, log):
     """[evals, seeds] mean returns of every snapshot over `episodes` fresh episodes."""
     import jax
@@ -186,8 +193,8 @@ def _rescore(env, act, snapshots, seeds: int, episodes: int, episode_length: int
     rescored = np.zeros((len(snapshots), seeds))
     for e, snapshot in enumerate(snapshots):
         for s in range(seeds):
-            snap = jax.tree.map(lambda x: x[s], snapshot)
-            traj = collect.split_episodes(*scorer(snap, jax.random.PRNGKey(e * 97 + s)))
+            traj = collect.split_episodes(*scorer(_of_seed(snapshot, s),
+                                                  jax.random.PRNGKey(e * 97 + s)))
             rescored[e, s] = traj.returns.mean()
     log(f"rescored {rescored.size} snapshots over {episodes} episodes each in "
         f"{time.time() - t:.0f} s; returns {rescored.min():.1f} .. {rescored.max():.1f}")
@@ -204,7 +211,7 @@ def _roll_out_sources(collector, snapshots, chosen, rows, eval_returns, key):
 
     sources = []
     for e, s in chosen:
-        params, stats = jax.tree.map(lambda x: x[s], snapshots[e])
+        params, stats = _of_seed(snapshots[e], s)
         key, sub = jax.random.split(key)
         t = time.time()
         traj = collect.split_episodes(*collector((params, stats), sub))
