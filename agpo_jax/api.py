@@ -39,7 +39,8 @@ def _policy_of(trainer, state, seed: int) -> Callable:
 
 
 def train(config, progress_fn: Optional[Callable[[int, Dict[str, Any]], None]] = None, *,
-          seeds: int = 1, out: Optional[str] = None, eval_batch: int = 1) -> TrainResult:
+          seeds: int = 1, out: Optional[str] = None,
+          eval_batch: Optional[int] = None) -> TrainResult:
     """Trains `config` (a TrainConfig as given: see agpo_jax.resolve for the presets) with
     `seeds` vmapped seeds.
 

@@ -83,11 +83,12 @@ def build_parser() -> argparse.ArgumentParser:
                      help="write no checkpoints (a benchmark run that won't be resumed)")
     run.add_argument("--stop-after", type=int, default=None, metavar="N",
                      help="stop after N evals of this invocation (the run stays resumable)")
-    run.add_argument("--eval-batch", type=int, default=1, metavar="N",
+    run.add_argument("--eval-batch", type=int, default=None, metavar="N",
                      help="run N chunks, then their N evals in one batch (same numbers, fewer "
                           "sequential eval steps: faster on a GPU; the bar, the CSV and the "
                           "checkpoints move N evals at a time, and the N rows share the batch's "
-                          "wall time). 0: config.eval_batch. N must divide num_evals")
+                          "wall time). N must divide num_evals; 0: config.eval_batch. Default: 1 "
+                          "on a CPU, on a GPU up to a fifth of the evals")
     run.add_argument("--video-every", type=int, default=None, metavar="N",
                      help="MuJoCo tasks: render one episode of seed 0's policy after every N-th "
                           "eval and the last into OUT/videos/ (0: after the last only); off by default")

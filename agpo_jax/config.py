@@ -31,9 +31,11 @@ import jax.numpy as jnp
 from flax import struct
 
 METHODS = ("ppo", "ppo_bc", "pofd", "rnd", "agpo")
-# Settings a method brings, under the task's preset and the user's flags: RND's
-# advantage coefficients are its paper's (extrinsic 2 : intrinsic 1).
-METHOD_DEFAULTS = {"rnd": dict(bonus_scale=1.0, extrinsic_scale=2.0)}
+# Settings a method brings, under the task's preset and the user's flags. RND's advantages
+# mix as 2 * A_E + 0.1 * A_I: its paper's extrinsic 2, and the intrinsic coefficient that
+# experiments/results/agpo_ablations.md's rule chose from {0.1, 0.3, 1, 3} on the maze and
+# sparse cartpole (the paper's 1 was not better on either).
+METHOD_DEFAULTS = {"rnd": dict(bonus_scale=0.1, extrinsic_scale=2.0)}
 DETECTORS = ("iforest", "ocsvm")
 ADVANTAGE_ESTIMATORS = ("gae", "brax")
 ENTROPY_ESTIMATORS = ("rollout", "resample")
@@ -130,7 +132,7 @@ class RNDConfig:
     """The predictor, trained as POfD's discriminator is (rnd_steps, rnd_batch; 0s as
     CleanRL's update_proportion). RND's own value head learns the intrinsic return,
     non-episodic, with its own discount; the advantages mix as extrinsic_scale * A_E +
-    bonus_scale * A_I (the RND paper's 2 : 1 is METHOD_DEFAULTS' rnd entry). With
+    bonus_scale * A_I (METHOD_DEFAULTS' rnd entry says which). With
     rnd_value_head=false one head learns from R + bonus_scale * B."""
 
     rnd_hidden: Tuple[int, ...] = (64, 64)

@@ -89,9 +89,9 @@ SOURCES.update(cartpole_swingup=dict(_PLAYGROUND_DMC), cartpole_swingup_sparse=d
 PRESETS["cartpole_swingup"] = dict(SOURCES["cartpole_swingup"], batch_size=512, num_minibatches=16)
 PRESETS["cartpole_swingup_sparse"] = dict(PRESETS["cartpole_swingup"])
 # Finger spin with 16x more updates in the budget (batch 256, 8 minibatches: 61,440 env steps
-# per update instead of 983,040), chosen by the same rule from the candidates at the stored
-# entropy estimate (656 +- 46 against 470 +- 61 for Playground's settings); its candidates at
-# the resampled estimate are not all recorded yet.
+# per update instead of 983,040, 321 updates in 20M steps), chosen by the same rule from four
+# candidates at the resampled entropy: 650 +- 93 against 462 +- 32 for Playground's settings
+# (experiments/results/presets.md); short of the 800 target.
 PRESETS["finger_spin"] = dict(SOURCES["finger_spin"], batch_size=256, num_minibatches=8)
 
 

@@ -35,7 +35,7 @@ class RunOptions:
     checkpoint_every: int = 1
     no_checkpoint: bool = False
     stop_after: Optional[int] = None
-    eval_batch: int = 1  # 0: config.eval_batch
+    eval_batch: Optional[int] = None  # 0: config.eval_batch; None: auto_batch's
     video_every: Optional[int] = None
     video_format: str = "mp4"
 
@@ -245,9 +245,31 @@ def prepare_out(out: str, options, fail) -> None:
                 os.remove(os.path.join(out, name))
 
 
+def auto_batch(config, *counts: Optional[int]) -> int:
+    """The eval batch where none is given. One eval a call on a CPU, where an eval's steps
+    cost what their envs do. On a GPU, where an eval's 1,000 sequential steps of 128 envs
+    take nearly as long as a rollout's of 2,048 (halfcheetah: 12.7 s an eval against 4 s an
+    update, experiments/results/bench_train.md), loop.default_batch's batch under a budget:
+    up to a fifth of the evals, so that a killed run loses little; it divides the other
+    `counts` (evals already saved, --stop-after) too."""
+    import math
+
+    import jax
+
+    from agpo_jax import loop
+
+    if jax.default_backend() == "cpu":
+        return 1
+    cap = loop.default_batch(config, time_budget=math.inf)
+    return max(d for d in range(1, cap + 1) if all(c % d == 0 for c in counts if c))
+
+
 def check_batching(options, config, evals_saved, fail) -> int:
-    group = options.eval_batch or config.eval_batch
-    if options.eval_batch < 0 or config.num_evals % group:
+    if options.eval_batch is None:
+        group = auto_batch(config, config.num_evals, evals_saved, options.stop_after)
+    else:
+        group = options.eval_batch or config.eval_batch
+    if (options.eval_batch or 0) < 0 or config.num_evals % group:
         fail(f"--eval-batch {options.eval_batch}: give a divisor of num_evals "
              f"({config.num_evals}), or 0 for config.eval_batch ({config.eval_batch})")
     if options.stop_after is not None and (options.stop_after < 1 or options.stop_after % group):

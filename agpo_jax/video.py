@@ -6,8 +6,8 @@
 `.mp4` and `.gif` are drawn by MuJoCo's renderer from each step's qpos (with
 `MUJOCO_GL=egl` on a GPU machine; on a CPU, Mesa's EGL or `MUJOCO_GL=osmesa`;
 `make video-deps` installs OSMesa and EGL from Debian's packages, and imageio-ffmpeg).
-`.mp4` is encoded by ffmpeg through mediapy (the one on PATH, else imageio-ffmpeg's), `.gif`
-by Pillow. `.html` is Brax's own viewer
+`.mp4` is encoded by ffmpeg (the one on PATH, else imageio-ffmpeg's), fed raw frames on
+its standard input, `.gif` by Pillow. `.html` is Brax's own viewer
 (`brax.io.html.render`), which needs no OpenGL here (the page loads Brax's viewer script
 from a CDN when opened). `check(path, env_name)` says what
 cannot work before anything is compiled.
@@ -18,6 +18,7 @@ from __future__ import annotations
 import copy
 import os
 import shutil
+import subprocess
 import sys
 from typing import Any, Callable, List, NamedTuple, Optional
 
@@ -105,8 +106,20 @@ def _check_gl(path: str) -> None:
         sys.unraisablehook = hook
     if reason is not None:  # raised here, so the failed context is gone with its traceback
         raise VideoError(f"--video {path}: MuJoCo cannot open an OpenGL context "
-                         f"(MUJOCO_GL={backend}): {reason}; make video-deps installs "
-                         f"EGL and OSMesa, or give .html for a Brax task")
+                         f"(MUJOCO_GL={backend}): {reason}; {_gl_remedy(reason)}")
+
+
+def _gl_remedy(reason: str) -> str:
+    """What to do about a failed context. A GPU machine whose driver brings its EGL
+    (libEGL_nvidia.so.0) but not libglvnd's libEGL.so.1, the loader PyOpenGL binds to, needs
+    only that loader (Debian's libegl1 and libglvnd0)."""
+    import ctypes.util
+
+    if "EGL" in reason and ctypes.util.find_library("EGL_nvidia"):
+        return ("the NVIDIA driver's EGL is here without libglvnd's loader: install libegl1 "
+                "(make video-deps), or put its libEGL.so.1 and libGLdispatch.so.0 on "
+                "LD_LIBRARY_PATH")
+    return "make video-deps installs EGL and OSMesa, or give .html for a Brax task"
 
 
 def recorder(env, act: Callable, length: Optional[int] = None) -> Callable:
@@ -237,8 +250,23 @@ def write(path: str, env, episode: Episode, fps: Optional[float] = None, **rende
         pictures[0].save(path, save_all=True, append_images=pictures[1:],
                          duration=int(round(1000 / fps)), loop=0)
         return path
-    import mediapy
-
-    mediapy.set_ffmpeg(ffmpeg() or "ffmpeg")
-    mediapy.write_video(path, images, fps=fps)
+    encode(path, images, fps)
     return path
+
+
+def encode(path: str, images: List[np.ndarray], fps: float) -> None:
+    """Writes [H, W, 3] uint8 `images` as an H.264 mp4 by piping them to ffmpeg, which is
+    all mp4 needs (no Python video package, whose imports can pull in more)."""
+    height, width = images[0].shape[:2]
+    command = [ffmpeg() or "ffmpeg", "-y", "-loglevel", "error", "-f", "rawvideo",
+               "-pix_fmt", "rgb24", "-s", f"{width}x{height}", "-r", f"{fps:g}", "-i", "-",
+               "-an", "-vcodec", "libx264", "-pix_fmt", "yuv420p", "-crf", "20", path]
+    try:
+        done = subprocess.run(command, input=b"".join(np.ascontiguousarray(image, np.uint8)
+                                                      .tobytes() for image in images),
+                              capture_output=True)
+    except OSError as error:
+        raise VideoError(f"--video {path}: cannot run ffmpeg ({error})") from None
+    if done.returncode:
+        lines = done.stderr.decode(errors="replace").strip().splitlines() or ["no message"]
+        raise VideoError(f"--video {path}: ffmpeg failed ({done.returncode}): {lines[-1]}")

@@ -250,12 +250,12 @@ def test_discriminator_and_predictor_train_alongside_every_minibatch():
         TrainConfig(rnd_steps=-1)
 
 
-def test_rnd_trains_a_second_value_head_with_its_papers_coefficients():
+def test_rnd_trains_a_second_value_head_with_its_chosen_coefficients():
     from agpo_jax import cli, envs
     from agpo_jax.methods import build
     args = cli.build_parser().parse_args(["--method", "rnd"])
     config = cli.resolve_config(args)[0]
-    assert (config.bonus_scale, config.rnd.extrinsic_scale) == (1.0, 2.0)  # RND's 1 : 2
+    assert (config.bonus_scale, config.rnd.extrinsic_scale) == (0.1, 2.0)  # agpo_ablations.md
     assert cli.resolve_config(cli.build_parser().parse_args(
         ["--method", "rnd", "--bonus-scale", "0.3"]))[0].bonus_scale == 0.3
     config = config.replace(env="probe_constant", num_envs=8, batch_size=8, num_minibatches=2,

@@ -54,6 +54,27 @@ def test_eval_batch_gives_the_rows_of_one_eval_per_chunk_and_resumes(tmp_path):
         np.testing.assert_allclose(returns(a), returns(b), rtol=1e-5, atol=1e-6)
 
 
+def test_the_default_eval_batch_is_one_on_a_cpu_and_a_fifth_of_the_evals_on_a_gpu(monkeypatch):
+    import jax
+
+    from agpo_jax import runs
+    from agpo_jax.resolve import resolve
+
+    config = resolve(dict(env="halfcheetah", method="ppo"))  # 20 evals, config.eval_batch 10
+    options = runs.RunOptions(out="unused")
+    fail = lambda message: pytest.fail(message)
+    assert (config.num_evals, config.eval_batch) == (20, 10)
+    assert runs.check_batching(options, config, None, fail) == 1
+    monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
+    assert runs.check_batching(options, config, None, fail) == 4
+    assert runs.check_batching(options, config, 6, fail) == 2  # resumes where 6 evals are saved
+    options.stop_after = 5
+    assert runs.check_batching(options, config, None, fail) == 1
+    options.eval_batch = 0  # asked for: the config's batch, whatever the card
+    options.stop_after = None
+    assert runs.check_batching(options, config, None, fail) == 10
+
+
 @pytest.mark.parametrize("argv, message", [
     (["--env", "nope"], "unknown env 'nope'"),
     (["--num-envs", "ten"], "expected int"),

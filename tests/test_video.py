@@ -68,3 +68,42 @@ def test_the_drawing_floor_outlasts_a_fast_runner():
     np.testing.assert_allclose(drawn.mat_texrepeat[material] / repeat,
                                video.FLOOR_HALF_SIZE / size[0])
     np.testing.assert_array_equal(model.geom_size[floor], size)  # the env's model is untouched
+
+
+def _fake_ffmpeg(tmp_path, body: str) -> str:
+    binary = tmp_path / "ffmpeg"
+    binary.write_text("#!/usr/bin/env bash\n" + body)
+    binary.chmod(0o755)
+    return str(binary)
+
+
+def test_mp4_frames_reach_ffmpeg_raw_on_its_stdin(tmp_path, monkeypatch):
+    """Every frame's bytes, with the size and rate ffmpeg needs to read them back."""
+    binary = _fake_ffmpeg(tmp_path, 'printf "%s\\n" "$@" > "$(dirname "${@: -1}")/args.txt"\n'
+                                    'wc -c < /dev/stdin | tr -d " " > "${@: -1}"\n')
+    monkeypatch.setattr(video, "ffmpeg", lambda: binary)
+    images = [np.full((6, 8, 3), i, np.uint8) for i in range(7)]
+    video.encode(str(tmp_path / "v.mp4"), images, fps=25.0)
+    assert int((tmp_path / "v.mp4").read_text()) == 7 * 6 * 8 * 3
+    args = (tmp_path / "args.txt").read_text().split("\n")
+    assert args[args.index("-s") + 1] == "8x6" and args[args.index("-r") + 1] == "25"
+    assert args[args.index("-pix_fmt") + 1] == "rgb24" and args[-2].endswith("v.mp4")
+
+
+def test_a_failing_ffmpeg_is_told_in_one_line(tmp_path, monkeypatch):
+    binary = _fake_ffmpeg(tmp_path, 'cat > /dev/null\necho "first line" >&2\n'
+                                    'echo "Unknown encoder \'libx264\'" >&2\nexit 1\n')
+    monkeypatch.setattr(video, "ffmpeg", lambda: binary)
+    with pytest.raises(video.VideoError, match=r"ffmpeg failed \(1\): Unknown encoder 'libx264'$"):
+        video.encode(str(tmp_path / "v.mp4"), [np.zeros((2, 2, 3), np.uint8)], fps=10.0)
+
+
+def test_an_nvidia_egl_without_its_loader_is_named(monkeypatch):
+    import ctypes.util
+
+    reason = "PyOpenGL found no EGL library to bind to on this platform."
+    monkeypatch.setattr(ctypes.util, "find_library",
+                        lambda name: "libEGL_nvidia.so.0" if name == "EGL_nvidia" else None)
+    assert "libglvnd" in video._gl_remedy(reason) and "LD_LIBRARY_PATH" in video._gl_remedy(reason)
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
+    assert video._gl_remedy(reason).startswith("make video-deps")
