@@ -120,7 +120,6 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     a resumed cell starts fresh episodes) and resumes from there; with `time_budget`
     (seconds since `t_start`) it stops before a call that would not fit and returns None.
     The cell's record is written only when all evals are done."""
-    import jax
     import numpy as np
 
     from agpo_jax import loop
@@ -160,6 +159,22 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
               f"{time_budget:.0f} s is near; run the same command again (carrying "
               f"{progress_dir}) to go on")
         return None
+    record = cell_record(task, method, seeds, betas, config, cell, ran, batch)
+    path = cell_path(task, method, results, config.demo.demo_mix, ",".join(map(str, betas or [])))
+    write_json(path, record)
+    if progress_dir:
+        shutil.rmtree(progress_dir, ignore_errors=True)
+        _remove_if_empty(os.path.dirname(progress_dir))
+    return record
+
+
+def cell_record(task, method, seeds, betas, config, cell, ran, batch) -> dict:
+    """A finished cell's JSON record: its curves, diagnostics, cost and provenance."""
+    import jax
+    import numpy as np
+
+    from agpo_jax.runs import DIAGNOSTICS
+
     rows = cell["rows"]
     final = np.asarray(rows[-1]["task_return"])
     record = {
@@ -185,11 +200,6 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
         finals = final.reshape(len(betas), seeds)
         record["final_by_beta"] = {str(b): dict(mean=float(f.mean()), std=float(f.std()))
                                    for b, f in zip(betas, finals)}
-    path = cell_path(task, method, results, config.demo.demo_mix, ",".join(map(str, betas or [])))
-    write_json(path, record)
-    if progress_dir:
-        shutil.rmtree(progress_dir, ignore_errors=True)
-        _remove_if_empty(os.path.dirname(progress_dir))
     return record
 
 

@@ -6,7 +6,10 @@ For one dense task it:
   2. picks four sources of distinct quality from those snapshots: Source 1 is the best
      one; Sources 2-4 are the snapshots whose eval returns lie nearest to 45%, 30% and
      15% of the way from the worst snapshot's return to the best's (checkpoints early in
-     training and other seeds, as in the paper's Table 1). With `--rescore-episodes N`
+     training and other seeds, as in the paper's Table 1). With `--match-table1` (or
+     `--targets R1,R2,R3,R4`) each source is instead the unused snapshot nearest the
+     paper's return for it, and the record says which sources miss their band (15% of the
+     paper's return, 0.5 on Reacher) and by how much. With `--rescore-episodes N`
      every snapshot is first scored again over N deterministic episodes, for tasks (such
      as reacher, with its random targets) whose training evals are too noisy to rank
      snapshots; if the chosen sources still come out of order in the pool, nothing is
@@ -20,12 +23,19 @@ For one dense task it:
   5. reloads each source from the written file, rolls out fresh episodes and compares
      their mean return with the recorded one (the reload check).
 
+`--pool-task T` scores the snapshots on T and makes T's pool and sources from them
+(`T_pool.npz`, whose header's returns are T's): a sparse task's own pool from its dense
+task's training, which the same `--out` reuses.
+
 Training (agpo_jax/loop.py) checkpoints into the folder `<task>_progress` after every
 call of evals. With `--time-budget` and `--train-only`, a call that runs out of time
 stops there, and the next call with the same `--out` goes on from it, so a long run can
 span several jobs.
 
     python experiments/make_demos.py --task halfcheetah --out /tmp/demos   # on the device
+    python experiments/make_demos.py --task hopper --match-table1 --out /tmp/demos
+    python experiments/make_demos.py --task cartpole_swingup --pool-task cartpole_swingup_sparse \
+        --rescore-episodes 10 --match-table1 --out /tmp/demos  # picked by the sparse return
     python experiments/make_demos.py --tiny --out /tmp/demos               # CPU smoke (maze)
 
 Copy the pool and sources files into agpo_jax/data/ and the rest into
@@ -49,6 +59,16 @@ from provenance import commit
 TASKS = ("halfcheetah", "hopper", "reacher", "swimmer", "walker2d", "cartpole_swingup",
          "finger_spin")
 FRACTIONS = (0.45, 0.30, 0.15)  # where Sources 2-4 sit between the worst and the best snapshot
+# The paper's Table 1: each source's average return. `--match-table1` picks the snapshots
+# nearest these; a source is in its band within 15% of the paper's return (0.5 on Reacher).
+TABLE1 = {"halfcheetah": (5472, 2018, 1513, 1040), "hopper": (2579, 1251, 1115, 859),
+          "reacher": (-1.8, -3.4, -5.1, -9.0), "swimmer": (128.3, 116.5, 84.8, 48.7),
+          "walker2d": (6185, 3921, 1037, 455), "cartpole_swingup_sparse": (825, 309, 121, 10.6),
+          "finger_spin": (954, 838, 590, 293)}
+
+
+def half_width(task: str, target: float) -> float:
+    return 0.5 if task == "reacher" else 0.15 * abs(target)
 
 
 def choose_sources(eval_returns: np.ndarray, fractions=FRACTIONS):
@@ -120,6 +140,30 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
         resumed=program.done > 0, complete=ran.complete)
 
 
+def choose_for_targets(eval_returns: np.ndarray, targets):
+    """eval_returns [evals, seeds] -> one (eval index, seed) snapshot per target, in the
+    targets' order: the unused snapshot whose return lies nearest it (the later eval on a
+    tie)."""
+    flat = [(float(eval_returns[e, s]), e, s) for e in range(eval_returns.shape[0])
+            for s in range(eval_returns.shape[1])]
+    chosen = []
+    for target in targets:
+        rest = [c for c in flat if c[1:] not in chosen]
+        chosen.append(min(rest, key=lambda c: (abs(c[0] - target), -c[1]))[1:])
+    return chosen
+
+
+def band_check(task: str, targets, means) -> list:
+    """Per source: its target, the band's half-width, the pool's mean, and how far outside
+    the band the mean lies (0.0 inside)."""
+    rows = []
+    for target, mean in zip(targets, means):
+        width = half_width(task, target)
+        rows.append(dict(target=float(target), half_width=width, pool_mean=float(mean),
+                         outside_by=max(0.0, abs(float(mean) - target) - width)))
+    return rows
+
+
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", default="halfcheetah", choices=TASKS + ("maze",))
@@ -140,6 +184,16 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument("--eval-batch", type=int, default=0, metavar="N",
                         help="run N chunks, then their evals in one batch (default: "
                              "config.eval_batch)")
+    parser.add_argument("--pool-task", default=None, metavar="TASK",
+                        help="score the snapshots on TASK and make TASK's pool from them, e.g. "
+                             "--task cartpole_swingup --pool-task cartpole_swingup_sparse "
+                             "(needs --rescore-episodes; training is the --task's, and resumes "
+                             "from its folder)")
+    parser.add_argument("--match-table1", action="store_true",
+                        help="pick the snapshots nearest the paper's Table 1 returns for the "
+                             "pool's task (the sources are then in the paper's order)")
+    parser.add_argument("--targets", default=None, metavar="R1,R2,R3,R4",
+                        help="pick the snapshots nearest these returns instead")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="config overrides, e.g. total_steps=... (recorded in the json)")
     return parser
@@ -173,6 +227,37 @@ def _config(args, parser):
     except ValueError as error:
         parser.error(f"--eval-batch: {error}")
     return task, counts, config
+
+
+def _choice(args, parser, task):
+    """(the pool's task, the targets the sources are picked by, or None), checked."""
+    from agpo_jax import envs
+
+    pool_task = args.pool_task or task
+    if args.pool_task:
+        try:
+            envs.check_name(args.pool_task)
+        except ValueError as error:
+            parser.error(f"--pool-task: {error}")
+        if args.rescore_episodes < 1:
+            parser.error("--pool-task: give --rescore-episodes N, so that the snapshots are "
+                         f"scored on {args.pool_task}")
+    if args.match_table1 and args.targets:
+        parser.error("give --match-table1 or --targets, not both")
+    if args.match_table1:
+        if pool_task not in TABLE1:
+            parser.error(f"--match-table1: Table 1 has no row for {pool_task} (its rows: "
+                         f"{', '.join(TABLE1)})")
+        return pool_task, list(TABLE1[pool_task])
+    if args.targets:
+        try:
+            targets = [float(x) for x in args.targets.split(",")]
+        except ValueError:
+            targets = []
+        if len(targets) != 4:
+            parser.error(f"--targets {args.targets}: give four returns, Source 1 first")
+        return pool_task, targets
+    return pool_task, None
 
 
 def _of_seed(tree, seed: int):
@@ -255,78 +340,66 @@ def _check_distinct(sources, counts, tiny: bool, log) -> None:
     log(f"--tiny: {problem}; written anyway")
 
 
-def main(argv=None):
-    parser = _parser()
-    args = parser.parse_args(argv)
-    t_start = time.time()
-    task, counts, config = _config(args, parser)
-
-    import jax
-
-    from agpo_jax import demos as demo_lib
+def _envs(task: str, pool_task: str):
+    """(the env PPO trains on, the env the sources are scored and rolled out on)."""
     from agpo_jax import envs
-    from agpo_jax.demos import collect, policies
 
-    os.makedirs(args.out, exist_ok=True)
-    log_file = open(os.path.join(args.out, f"{task}_make_demos.log"), "a")
+    env, pool_env = envs.make(task), envs.make(pool_task)
+    if (pool_env.observation_size, pool_env.action_size) != (env.observation_size, env.action_size):
+        raise SystemExit(f"make_demos: --pool-task {pool_task} observes and acts in other sizes "
+                         f"than {task}, whose policies it would roll out")
+    return env, pool_env
+
+
+def _log_bands(pool_task: str, targets, header_sources, log) -> list:
+    bands = band_check(pool_task, targets, [src["mean_return"] for src in header_sources])
+    for k, band in enumerate(bands):
+        where = ("in its band" if not band["outside_by"] else
+                 f"outside it by {band['outside_by']:.1f}")
+        log(f"Source {k + 1}: {band['pool_mean']:.1f} against {band['target']:g} "
+            f"+- {band['half_width']:g}: {where}")
+    return bands
+
+
+def _logger(path):
+    """log(text): printed and appended to `path`, flushed, so a killed run keeps its log."""
+    log_file = open(path, "a")
 
     def log(text):
         print(text, flush=True)
         log_file.write(text + "\n")
         log_file.flush()
+    return log
 
-    device = str(jax.devices()[0].device_kind)
-    log(f"make_demos {task} on {device}, {datetime.date.today().isoformat()}, commit {commit()}")
-    env = envs.make(task)
-    snapshots, rows, compile_s, train_s, status = train_snapshots(
-        config, env, args.seeds, log, args.time_budget, t_start,
-        os.path.join(args.out, f"{task}_progress"), args.eval_batch)
-    if not status["complete"] and args.train_only:
-        log(f"training stopped before its end ({len(rows)} of {config.num_evals} evals done); run "
-            f"again with the same --out (carrying the folder {task}_progress) to go on")
-        return None
-    with open(os.path.join(args.out, f"{task}_train.csv"), "w", newline="") as f:
+
+def _write_curve(path, rows, seeds: int) -> None:
+    with open(path, "w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(["env_steps", "train_s"] + [f"return_seed{s}" for s in range(args.seeds)])
+        writer.writerow(["env_steps", "train_s"] + [f"return_seed{s}" for s in range(seeds)])
         writer.writerows(rows)
-    eval_returns = np.array([r[2:] for r in rows])
-    episode_length = config.episode_length or env.episode_length
-    policy_header = dict(env=task, obs_size=env.observation_size, action_size=env.action_size,
-                         policy_hidden=list(config.ppo.policy_hidden),
-                         normalize_observations=config.ppo.normalize_observations)
-    act = policies.policy_act(policy_header)
-    rescored = None
-    if args.rescore_episodes:
-        rescored = _rescore(env, act, snapshots, args.seeds, args.rescore_episodes,
-                            episode_length, log)
-        eval_returns = rescored
 
-    # Roll every source out with one compiled program: params are an argument.
-    collector = collect.make_collector(env, act, max(max(counts), args.check_episodes),
-                                       episode_length)
-    key = jax.random.PRNGKey(1000 + config.seed)
-    sources, key = _roll_out_sources(collector, snapshots, choose_sources(eval_returns), rows,
-                                eval_returns, key)
-    _check_distinct(sources, counts, args.tiny, log)
+
+def _save(args, task, sources, counts, policy_header, provenance, log):
+    """Writes the pool and the source policies; returns their paths and the sources' header."""
+    from agpo_jax import demos as demo_lib
+    from agpo_jax.demos import policies
+
     obs, actions, source_ids, returns, header_sources = _pool_of(sources, counts, log)
-    made_by = f"python experiments/make_demos.py {' '.join(sys.argv[1:] if argv is None else argv)}"
-    header = dict(env=task, sources=header_sources, made_by=made_by, device=device,
-                  date=datetime.date.today().isoformat(), commit=commit(),
-                  ppo_steps_per_seed=int(rows[-1][0]), ppo_seeds=args.seeds)
+    header = dict(env=task, sources=header_sources, **provenance)
     pool_file = os.path.join(args.out, f"{task}_pool.npz")
     demo_lib.save(pool_file, demo_lib.from_trajectories(obs, actions, source_ids, returns, header))
-    policy_header["sources"] = header_sources
     sources_file = os.path.join(args.out, f"{task}_sources.npz")
-    policies.save_policies(sources_file, policy_header, [s["params"] for s in sources],
-                           [s["stats"] for s in sources])
+    policies.save_policies(sources_file, dict(policy_header, sources=header_sources),
+                           [s["params"] for s in sources], [s["stats"] for s in sources])
+    return pool_file, sources_file, header_sources
 
-    # The reload check: each source from the file, fresh episodes, the same program.
-    checks = policies.reload_check(sources_file, collector, key, args.check_episodes)
-    for check in checks:
-        log(policies.describe_check(check))
-    summary = dict(task=task, device=device, date=header["date"], commit=header["commit"],
-                   command=made_by, config=config.flat(),
-                   seeds=args.seeds, compile_s=compile_s, train_s=train_s,
+
+def _record(args, task, config, provenance, rows, status, compile_s, train_s, header_sources,
+            rescored, sources, checks, pool_file, sources_file, wall_s) -> dict:
+    """The run's JSON record (POOL_TASK_demos.json)."""
+    summary = dict(task=task, device=provenance["device"], date=provenance["date"],
+                   commit=provenance["commit"], command=provenance["made_by"],
+                   config=config.flat(), seeds=args.seeds, compile_s=compile_s, train_s=train_s,
                    resumed=status["resumed"], training_complete=status["complete"],
                    env_steps_per_s=args.seeds * rows[-1][0] / max(train_s, 1e-9),
                    final_eval_returns=list(rows[-1][2:]), sources=header_sources,
@@ -334,10 +407,72 @@ def main(argv=None):
                    rescored_returns=None if rescored is None else rescored.tolist(),
                    chosen=[dict(eval_index=s["eval_index"], seed=s["seed"]) for s in sources],
                    reload_check=checks, pool_mb=os.path.getsize(pool_file) / 2**20,
-                   sources_mb=os.path.getsize(sources_file) / 2**20,
-                   wall_s=time.time() - t_start)
-    with open(os.path.join(args.out, f"{task}_demos.json"), "w") as f:
-        json.dump(summary, f, indent=2, default=lambda x: x.tolist() if hasattr(x, "tolist") else str(x))
+                   sources_mb=os.path.getsize(sources_file) / 2**20, wall_s=wall_s)
+    return summary
+
+
+def _dump(path: str, record: dict) -> None:
+    with open(path, "w") as f:
+        json.dump(record, f, indent=2, default=lambda x: x.tolist() if hasattr(x, "tolist") else str(x))
+
+
+def main(argv=None):
+    parser = _parser()
+    args = parser.parse_args(argv)
+    t_start = time.time()
+    task, counts, config = _config(args, parser)
+    pool_task, targets = _choice(args, parser, task)
+
+    import jax
+
+    from agpo_jax.demos import collect, policies
+
+    os.makedirs(args.out, exist_ok=True)
+    log = _logger(os.path.join(args.out, f"{pool_task}_make_demos.log"))
+    device, date = str(jax.devices()[0].device_kind), datetime.date.today().isoformat()
+    log(f"make_demos {pool_task} on {device}, {date}, commit {commit()}")
+    env, pool_env = _envs(task, pool_task)
+    snapshots, rows, compile_s, train_s, status = train_snapshots(
+        config, env, args.seeds, log, args.time_budget, t_start,
+        os.path.join(args.out, f"{task}_progress"), args.eval_batch)
+    if not status["complete"] and args.train_only:
+        log(f"training stopped before its end ({len(rows)} of {config.num_evals} evals done); run "
+            f"again with the same --out (carrying the folder {task}_progress) to go on")
+        return None
+    _write_curve(os.path.join(args.out, f"{task}_train.csv"), rows, args.seeds)
+    episode_length = config.episode_length or env.episode_length
+    policy_header = dict(env=pool_task, obs_size=env.observation_size, action_size=env.action_size,
+                         policy_hidden=list(config.ppo.policy_hidden),
+                         normalize_observations=config.ppo.normalize_observations)
+    act = policies.policy_act(policy_header)
+    eval_returns, rescored = np.array([r[2:] for r in rows]), None
+    if args.rescore_episodes:
+        eval_returns = rescored = _rescore(pool_env, act, snapshots, args.seeds,
+                                           args.rescore_episodes, episode_length, log)
+
+    # Roll every source out with one compiled program: params are an argument.
+    collector = collect.make_collector(pool_env, act, max(max(counts), args.check_episodes),
+                                       episode_length)
+    chosen = choose_for_targets(eval_returns, targets) if targets else choose_sources(eval_returns)
+    sources, key = _roll_out_sources(collector, snapshots, chosen, rows, eval_returns,
+                                     jax.random.PRNGKey(1000 + config.seed))
+    _check_distinct(sources, counts, args.tiny, log)
+    made_by = f"python experiments/make_demos.py {' '.join(sys.argv[1:] if argv is None else argv)}"
+    provenance = dict(made_by=made_by, device=device, date=date, commit=commit(),
+                      ppo_steps_per_seed=int(rows[-1][0]), ppo_seeds=args.seeds)
+    pool_file, sources_file, header_sources = _save(args, pool_task, sources, counts,
+                                                    policy_header, provenance, log)
+    bands = _log_bands(pool_task, targets, header_sources, log) if targets else None
+
+    # The reload check: each source from the file, fresh episodes, the same program.
+    checks = policies.reload_check(sources_file, collector, key, args.check_episodes)
+    for check in checks:
+        log(policies.describe_check(check))
+    summary = _record(args, pool_task, config, provenance, rows, status, compile_s, train_s,
+                      header_sources, rescored, sources, checks, pool_file, sources_file,
+                      time.time() - t_start)
+    summary.update(trained_on=task, bands=bands)
+    _dump(os.path.join(args.out, f"{pool_task}_demos.json"), summary)
     log(f"wrote {pool_file} ({summary['pool_mb']:.2f} MB) and {sources_file}; "
         f"wall {summary['wall_s']:.0f} s")
     return summary

@@ -45,9 +45,11 @@ def check_task(task: str, episodes: int, seed: int) -> dict:
 
 
 def shipped_tasks() -> list[str]:
-    """The tasks whose source policies ship (`demos.sources_path` exists)."""
+    """The tasks whose own source policies ship (a sparse task without a pool of its own
+    learns from its dense task's, which is checked as the dense task's)."""
     from agpo_jax import demos
-    return sorted(task for task in demos.DEFAULT_MIX if os.path.exists(demos.sources_path(task)))
+    return sorted(task for task in demos.DEFAULT_MIX if demos.pool_name(task) == task
+                  and os.path.exists(demos.sources_path(task)))
 
 
 def main(argv=None):

@@ -167,3 +167,16 @@ def test_collector_rolls_out_in_full_float32():
     text = str(jax.make_jaxpr(run)(jnp.ones((env.observation_size, env.action_size)),
                                    jax.random.PRNGKey(0)))
     assert "dot_general" in text and "Precision.HIGHEST" in text
+
+
+def test_a_sparse_task_takes_its_own_pool_where_one_ships(tmp_path, monkeypatch):
+    assert demo_lib.pool_name("cartpole_swingup_sparse", lambda name: False) == "cartpole_swingup"
+    assert demo_lib.pool_name("walker2d_sparse", lambda name: False) == "walker2d"
+    own = lambda name: name == "cartpole_swingup_sparse"
+    assert demo_lib.pool_name("cartpole_swingup_sparse", own) == "cartpole_swingup_sparse"
+    monkeypatch.setattr(demo_lib, "DATA_DIR", str(tmp_path))
+    assert demo_lib.pool_path("cartpole_swingup_sparse").endswith("cartpole_swingup_pool.npz")
+    (tmp_path / "cartpole_swingup_sparse_pool.npz").write_bytes(b"")
+    assert demo_lib.pool_path("cartpole_swingup_sparse") == str(
+        tmp_path / "cartpole_swingup_sparse_pool.npz")
+    assert demo_lib.default_mix("cartpole_swingup_sparse") == (5, 5, 5, 5)

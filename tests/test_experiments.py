@@ -87,14 +87,22 @@ def test_make_demos_tiny_writes_a_pool_whose_sources_reload(tmp_path):
     from agpo_jax import demos as demo_lib
     from agpo_jax.demos import policies
 
+    # Trained on the maze, scored and rolled out on maze_open (as a sparse task's pool is made
+    # from its dense task's training), picked by target returns.
     summary = make_demos.main(["--tiny", "--out", str(tmp_path), "--seeds", "2",
                                "--num-evals", "4", "--check-episodes", "4",
-                               "--rescore-episodes", "3"])
+                               "--rescore-episodes", "3", "--pool-task", "maze_open",
+                               "--targets", "9.5,5,0,-3"])
     rescored = np.array(summary["rescored_returns"])
     assert rescored.shape == (4, 2)  # every snapshot (4 evals x 2 seeds) scored again
     for source, where in zip(summary["sources"], summary["chosen"]):  # ... and chosen on that
         assert source["eval_return"] == pytest.approx(rescored[where["eval_index"], where["seed"]])
-    pool = demo_lib.load(str(tmp_path / "maze_pool.npz"), 2, 2)
+    assert summary["trained_on"] == "maze" and (tmp_path / "maze_train.csv").exists()
+    assert not (tmp_path / "maze_pool.npz").exists()
+    means = [s["mean_return"] for s in summary["sources"]]
+    assert summary["bands"] == make_demos.band_check("maze_open", [9.5, 5, 0, -3], means)
+    pool = demo_lib.load(str(tmp_path / "maze_open_pool.npz"), 2, 2)
+    assert pool.header["env"] == "maze_open"
     np.testing.assert_array_equal(pool.source_counts(), [3, 2, 2, 2])
     recorded = [s["mean_return"] for s in pool.header["sources"]]
     np.testing.assert_allclose(pool.source_returns(), recorded, rtol=1e-5, atol=1e-6)
@@ -102,10 +110,39 @@ def test_make_demos_tiny_writes_a_pool_whose_sources_reload(tmp_path):
     assert len(summary["reload_check"]) == 4
     # A reloaded source acts exactly as it did when its demos were recorded.
     for k in range(4):
-        policy = policies.load_policy(str(tmp_path / "maze_sources.npz"), k)
+        policy = policies.load_policy(str(tmp_path / "maze_open_sources.npz"), k)
         rows = pool.source == k
         np.testing.assert_allclose(np.asarray(policy.act(pool.obs[rows])), pool.action[rows],
                                    atol=1e-5)
+
+
+def test_sources_are_picked_nearest_table1_and_checked_against_its_bands():
+    import make_demos
+    import numpy as np
+
+    returns = np.array([[100.0, 1500.0], [1000.0, 2100.0], [4000.0, 5300.0]])
+    chosen = make_demos.choose_for_targets(returns, make_demos.TABLE1["halfcheetah"])
+    assert chosen == [(2, 1), (1, 1), (0, 1), (1, 0)]  # 5300, 2100, 1500, 1000: paper's order
+    bands = make_demos.band_check("halfcheetah", [5472, 2018], [5300.0, 2600.0])
+    assert bands[0]["outside_by"] == 0.0  # within 15% of 5,472
+    assert bands[1]["outside_by"] == pytest.approx(2600 - 2018 * 1.15)
+    assert make_demos.band_check("reacher", [-1.8], [-2.5])[0]["outside_by"] == pytest.approx(0.2)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--pool-task", "cartpole_swingup_sparse"], "--pool-task: give --rescore-episodes"),
+    (["--pool-task", "nope", "--rescore-episodes", "3"], "--pool-task: unknown env 'nope'"),
+    (["--match-table1"], "Table 1 has no row for maze"),
+    (["--targets", "1,2,3"], "--targets 1,2,3: give four returns"),
+    (["--targets", "1,2,3,4", "--match-table1"], "not both"),
+])
+def test_make_demos_refuses_a_bad_choice_before_training(argv, message, tmp_path, capsys):
+    import make_demos
+
+    with pytest.raises(SystemExit) as exit_info:
+        make_demos.main(["--tiny", "--out", str(tmp_path)] + argv)
+    assert exit_info.value.code == 2 and message in capsys.readouterr().err
+    assert not os.listdir(tmp_path)  # nothing made
 
 
 def test_choose_sources_spreads_the_four_qualities():

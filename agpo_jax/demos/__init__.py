@@ -11,6 +11,7 @@ trajectories from Source 1 and the rest from Sources 2-4 (`DEFAULT_MIX`).
 from __future__ import annotations
 
 import os
+from typing import Callable, Optional
 
 from agpo_jax.demos.dataset import (DemoError, Demos, from_trajectories, load, mix, save,
                                     select_trajectories, validate)
@@ -20,7 +21,8 @@ DATA_DIR = os.path.join(os.path.dirname(os.path.dirname(__file__)), "data")
 # are 5 per source (1/4 from Source 1); Hopper and Walker2d list their own counts.
 DEFAULT_MIX = {"maze": (5, 5, 5, 5), "halfcheetah": (5, 5, 5, 5), "hopper": (4, 6, 8, 10),
                "reacher": (5, 5, 5, 5), "swimmer": (5, 5, 5, 5), "walker2d": (5, 7, 6, 10),
-               "cartpole_swingup": (5, 5, 5, 5), "finger_spin": (5, 5, 5, 5)}
+               "cartpole_swingup": (5, 5, 5, 5), "cartpole_swingup_sparse": (5, 5, 5, 5),
+               "finger_spin": (5, 5, 5, 5)}
 # The paper's Table 3 (Demo 1-5): 20 trajectories each, so the same number of state-action
 # pairs on tasks of fixed episode length, with Source 1's share rising from 1/4 to all.
 # The counts are ours (the paper gives only each set's mean return); one rule for both tasks.
@@ -28,14 +30,17 @@ TABLE3 = {"demo1": (5, 5, 5, 5), "demo2": (7, 5, 4, 4), "demo3": (10, 4, 3, 3),
           "demo4": (12, 4, 2, 2), "demo5": (20, 0, 0, 0)}
 # Trajectories per source that make_demos.py writes into a pool: enough for Table 2 and 3.
 POOL_COUNTS = (20, 10, 10, 10)
-# Sparse tasks learn from their dense tasks' demos, as the paper does.
+# Sparse tasks learn from their dense tasks' demos, as the paper does, unless a pool of their
+# own is shipped (Table 1 lists Cartpole.Swingup_Sparse's sources by the sparse return).
 POOL_OF = {"maze": "maze", "halfcheetah_sparse": "halfcheetah", "walker2d_sparse": "walker2d",
            "cartpole_swingup_sparse": "cartpole_swingup"}
 
 
-def pool_name(env_name: str) -> str:
-    """The task whose pool `env_name` learns from (a sparse task uses its dense task's)."""
-    return POOL_OF.get(env_name, env_name)
+def pool_name(env_name: str, shipped: Optional[Callable[[str], bool]] = None) -> str:
+    """The task whose pool `env_name` learns from: its own where `shipped(name)` (default:
+    the file is in agpo_jax/data/), else its dense task's for a sparse task."""
+    shipped = shipped or (lambda name: os.path.exists(os.path.join(DATA_DIR, f"{name}_pool.npz")))
+    return env_name if shipped(env_name) else POOL_OF.get(env_name, env_name)
 
 
 def pool_path(env_name: str) -> str:

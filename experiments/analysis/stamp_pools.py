@@ -46,8 +46,10 @@ def main():
         if config.get("demos"):
             left.append(f"{rel}: learned from --demos {config['demos']}")
             continue
-        pool = f"agpo_jax/data/{pool_name(config['env'])}_pool.npz"
-        digest = pool_at(record.get("commit", ""), pool)
+        commit = record.get("commit", "")
+        at_commit = lambda name: pool_at(commit, f"agpo_jax/data/{name}_pool.npz") is not None
+        pool = f"agpo_jax/data/{pool_name(config['env'], at_commit)}_pool.npz"
+        digest = pool_at(commit, pool)
         if digest is None:
             left.append(f"{rel}: {pool} not found at commit {record.get('commit')}")
             continue
