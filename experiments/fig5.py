@@ -3,8 +3,10 @@
 Each call runs one cell: `--seeds` seeds (default 5) vmapped in one program, for the
 paper's budget (20M env steps; 10M for reacher), with the task's preset. It writes
 `experiments/results/fig5/<task>__<method>.json`: the learning curve per seed, the
-device, the GPU-minutes, the command and the commit. A cell already recorded is
-skipped, so the grid fills over many calls.
+device, the GPU-minutes, the command and the commit; and beside it
+`<task>__<method>_policies.npz`, every program's final policy
+(`agpo_jax.demos.policies.load_policy(file, k)`). A cell already recorded is skipped, so
+the grid fills over many calls.
 
     python experiments/fig5.py --task halfcheetah --method agpo-iforest
     python experiments/fig5.py --list                       # what is done, what is left
@@ -161,6 +163,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
         return None
     record = cell_record(task, method, seeds, betas, config, cell, ran, batch)
     path = cell_path(task, method, results, config.demo.demo_mix, ",".join(map(str, betas or [])))
+    record["policies"] = save_final_policies(path, config, ran.state, record)
     write_json(path, record)
     if progress_dir:
         shutil.rmtree(progress_dir, ignore_errors=True)
@@ -201,6 +204,36 @@ def cell_record(task, method, seeds, betas, config, cell, ran, batch) -> dict:
         record["final_by_beta"] = {str(b): dict(mean=float(f.mean()), std=float(f.std()))
                                    for b, f in zip(betas, finals)}
     return record
+
+
+def save_final_policies(path: str, config, state, record: dict) -> str:
+    """Every program's final policy beside the cell's record (PATH_policies.npz, in
+    agpo_jax.demos.policies' format: `load_policy(file, k)` is program k's), so that a cell's
+    outcome can be examined after it ran: how its policies move, what they return when
+    sampled. Returns the file's name, relative to the record's folder."""
+    import jax
+
+    from agpo_jax import envs
+    from agpo_jax.demos import policies
+
+    env = envs.make(config.env)
+    lanes, seeds = len(record["task_return"][-1]), record["seeds"]
+    betas = record.get("beta") or [None] * lanes
+    sources = [dict(name=f"program {k}: seed {k % seeds}" +
+                    ("" if betas[k] is None else f", beta {betas[k]:g}"),
+                    seed=k % seeds, beta=betas[k], final_return=record["task_return"][-1][k])
+               for k in range(lanes)]
+    header = dict(env=config.env, obs_size=env.observation_size, action_size=env.action_size,
+                  policy_hidden=list(config.ppo.policy_hidden),
+                  normalize_observations=config.ppo.normalize_observations, sources=sources,
+                  commit=record["commit"], command=record["command"])
+    pick = lambda tree, k: jax.tree.map(lambda x: x[k], tree)
+    name = os.path.splitext(os.path.basename(path))[0] + "_policies.npz"
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    policies.save_policies(os.path.join(os.path.dirname(path), name), header,
+                           [pick(state.params["policy"], k) for k in range(lanes)],
+                           [pick(state.obs_stats, k) for k in range(lanes)])
+    return name
 
 
 def _remove_if_empty(folder: str) -> None:

@@ -192,6 +192,18 @@ def test_fig5_beta_sweep_and_demo_mix_cells(tmp_path):
     assert record["beta"] == [0.0, 0.0, 0.5, 0.5] and len(record["task_return"][0]) == 4  # [evals][programs]
     assert set(record["final_by_beta"]) == {"0.0", "0.5"}
     assert (tmp_path / "beta" / "maze__agpo-iforest.json").exists()
+    # Every program's final policy is kept beside the record, each its own.
+    import numpy as np
+
+    from agpo_jax.demos import policies
+    kept = str(tmp_path / "beta" / record["policies"])
+    programs = [policies.load_policy(kept, k) for k in range(4)]
+    assert [(p.info["seed"], p.info["beta"]) for p in programs] == [(0, 0), (1, 0), (0, 0.5), (1, 0.5)]
+    assert [p.info["final_return"] for p in programs] == record["task_return"][-1]
+    obs = np.linspace(-1, 1, 8, dtype=np.float32).reshape(4, 2)
+    actions = [np.asarray(p.act(obs)) for p in programs]
+    assert actions[0].shape == (4, 2)
+    assert all(not np.allclose(actions[0], a) for a in actions[1:])  # not one lane four times
     record = fig5.main(base + ["--demo-mix", "demo3"])
     assert record["config"]["demo_mix"] == "demo3"
     assert (tmp_path / "table3" / "maze__agpo-iforest__demo3.json").exists()
