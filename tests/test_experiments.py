@@ -584,11 +584,12 @@ def test_targets_reads_both_measures_and_refuses_bad_folders(tmp_path, capsys):
     sys.path.insert(0, os.path.join(ROOT, "experiments", "analysis"))
     import targets
 
-    def cell(folder, method, finals, train):
+    def cell(folder, method, finals, train, share=(0.0, 0.2, 0.05, 1.0), name=None):
         folder.mkdir(exist_ok=True)
         record = {"method": method, "task_return": [[0.0] * 4, finals],
-                  "diagnostics": {"train/episode_return": [[None] * 4, train]}}
-        with open(folder / f"task__{method}.json", "w") as f:
+                  "diagnostics": {"train/episode_return": [[None] * 4, train],
+                                  "train/rewarded_episode_share": [[0.0] * 4, list(share)]}}
+        with open(folder / (name or f"task__{method}.json"), "w") as f:
             json.dump(record, f)
 
     cell(tmp_path / "c", "ppo", [0.0, 0.0, 10.0, 10.0], [5.0, 5.0, 5.0, 5.0])
@@ -601,8 +602,15 @@ def test_targets_reads_both_measures_and_refuses_bad_folders(tmp_path, capsys):
     assert found[("agpo-iforest", "ppo", "train")] == pytest.approx((0.0, 0.0))
     assert found[("rnd", "ppo", "train")] == pytest.approx((-4.0, 0.0))  # the None is left out
     text = targets.table(cells, source1=20.0)
-    assert "| agpo-iforest | 10.0 ± 0.0 | 4 of 4 | 5.0 ± 0.0 | 50% |" in text
+    assert "| agpo-iforest | 10.0 ± 0.0 | 4 of 4 | 2 of 4 | 5.0 ± 0.0 | 50% |" in text
     assert "| agpo-iforest − ppo | final | +5.0 (2.5) | clear |" in text
+    # A sweep's programs pooled with the cell: 8 runs of one method.
+    cell(tmp_path / "b", "agpo-iforest", [0.0, 0.0, 0.0, 2.0], [1.0, 1.0, 1.0, 1.0],
+         share=(0.5, 0.5, 0.5, 0.5), name="sweep.json")
+    targets.main(["--task", "task", "--agpo", str(tmp_path / "a"), "--contenders",
+                  str(tmp_path / "c"), "--source1", "20", "--pool", str(tmp_path / "b" / "sweep.json")])
+    out = capsys.readouterr().out
+    assert "| agpo-iforest | 5.2 ± 4.8 | 5 of 8 | 6 of 8 | 3.0 ± 2.0 | 26% |" in out
     with pytest.raises(SystemExit):
         targets.main(["--task", "task", "--agpo", str(tmp_path / "none"), "--contenders",
                       str(tmp_path / "c"), "--source1", "1"])

@@ -5,11 +5,17 @@
         --contenders experiments/results/contenders_u4 --source1 716.7
 
 One row per method: the final deterministic eval (mean ± std over seeds, and the seeds
-above `--reached`), the training rollouts' episode return in the last chunk (the
+above `--reached`), the runs that found the reward (more than 10% of some chunk's training
+episodes rewarded), the training rollouts' episode return in the last chunk (the
 stochastic policy that learns, which a failing deterministic eval does not show) and the
 final mean as a share of Source 1's return. Then each AGPO detector against each
 contender, and RND against PPO, as a difference of means with its standard error, on both
 measures; "clear" marks a difference larger than its standard error.
+
+`--pool FILE` adds every program of another record of a method (a β sweep's, say) to that
+method's runs, for settings whose programs one reads as draws of one distribution:
+
+    python experiments/analysis/targets.py ... --pool "DIR+normalize_advantages=true/beta/T__agpo-iforest.json"
 """
 
 from __future__ import annotations
@@ -26,12 +32,31 @@ AGPO = ("agpo-iforest", "agpo-ocsvm")
 CONTENDERS = ("ppo", "ppo_bc", "pofd", "rnd")
 
 
+FOUND = 0.1  # a run found the reward once this share of a chunk's training episodes got some
+
+
+def _chunks(record: dict, name: str, lanes: int) -> np.ndarray:
+    """[chunks, programs] of a diagnostic, NaN where it is missing."""
+    chunks = record.get("diagnostics", {}).get(name) or [[None] * lanes]
+    return np.asarray([[np.nan if v is None else v for v in chunk] for chunk in chunks], float)
+
+
 def summary(record: dict, reached: float) -> dict:
-    """Per-seed finals of a Fig. 5 record, and its last chunk's training episode return."""
+    """Per-program finals of a Fig. 5 record, its last chunk's training episode return, and
+    the programs that found the reward."""
     final = np.asarray(record["task_return"][-1], float)
-    chunks = record.get("diagnostics", {}).get("train/episode_return") or [[np.nan] * len(final)]
-    train = np.asarray([np.nan if v is None else v for v in chunks[-1]], float)
-    return dict(final=final, train=train, reached=int((final > reached).sum()), seeds=len(final))
+    train = _chunks(record, "train/episode_return", len(final))[-1]
+    share = _chunks(record, "train/rewarded_episode_share", len(final))
+    found = int((np.nan_to_num(share, nan=0.0) > FOUND).any(0).sum())
+    return dict(final=final, train=train, reached=int((final > reached).sum()), seeds=len(final),
+                found=found)
+
+
+def pooled(a: dict, b: dict) -> dict:
+    """One method's runs from two summaries."""
+    return dict(final=np.concatenate([a["final"], b["final"]]),
+                train=np.concatenate([a["train"], b["train"]]),
+                **{k: a[k] + b[k] for k in ("reached", "seeds", "found")})
 
 
 def load(folders, task: str, reached: float) -> Dict[str, dict]:
@@ -68,13 +93,15 @@ def _stat(x: np.ndarray) -> str:
 
 
 def table(cells: Dict[str, dict], source1: float) -> str:
-    lines = ["| method | final eval | seeds at the reward | training return, last chunk | "
-             "share of Source 1 |", "|---|---:|---:|---:|---:|"]
+    lines = ["| method | final eval | runs at the reward (final) | runs that found it (training) "
+             "| training return, last chunk | share of Source 1 |",
+             "|---|---:|---:|---:|---:|---:|"]
     for method in CONTENDERS + AGPO:
         if method in cells:
             c = cells[method]
             lines.append(f"| {method} | {_stat(c['final'])} | {c['reached']} of {c['seeds']} | "
-                         f"{_stat(c['train'])} | {100 * c['final'].mean() / source1:.0f}% |")
+                         f"{c['found']} of {c['seeds']} | {_stat(c['train'])} | "
+                         f"{100 * c['final'].mean() / source1:.0f}% |")
     lines += ["", "| comparison | measure | difference (s.e.) | |", "|---|---|---:|---|"]
     for left, right, measure, d, se in comparisons(cells):
         lines.append(f"| {left} − {right} | {measure} | {d:+.1f} ({se:.1f}) | "
@@ -92,15 +119,26 @@ def main(argv=None) -> None:
                         help="Source 1's return on the task (the share's denominator)")
     parser.add_argument("--reached", type=float, default=0.0,
                         help="a seed is at the reward when its final eval is above this")
+    parser.add_argument("--pool", action="append", default=[], metavar="FILE",
+                        help="a record whose every program joins its method's runs")
     args = parser.parse_args(argv)
     for folder in (args.agpo, args.contenders):
         if not os.path.isdir(folder):
             parser.error(f"{folder} is not a folder")
+    for path in args.pool:
+        if not os.path.isfile(path):
+            parser.error(f"--pool {path}: no such record")
     if args.source1 == 0:
         parser.error("--source1 must not be 0")
     cells = load([args.contenders, args.agpo], args.task, args.reached)
     if not cells:
         parser.error(f"no {args.task}__*.json records in {args.agpo} or {args.contenders}")
+    for path in args.pool:
+        with open(path) as f:
+            record = json.load(f)
+        more = summary(record, args.reached)
+        cells[record["method"]] = pooled(cells[record["method"]], more) \
+            if record["method"] in cells else more
     print(table(cells, args.source1))
 
 
