@@ -602,7 +602,7 @@ def test_targets_reads_both_measures_and_refuses_bad_folders(tmp_path, capsys):
     assert found[("agpo-iforest", "ppo", "train")] == pytest.approx((0.0, 0.0))
     assert found[("rnd", "ppo", "train")] == pytest.approx((-4.0, 0.0))  # the None is left out
     text = targets.table(cells, source1=20.0)
-    assert "| agpo-iforest | 10.0 ± 0.0 | 4 of 4 | 2 of 4 | 5.0 ± 0.0 | 50% |" in text
+    assert "| agpo-iforest | 10.0 ± 0.0 | 4 of 4 | 2 of 4 | 5.0 ± 0.0 | 31.2% | 50% |" in text
     assert "| agpo-iforest − ppo | final | +5.0 (2.5) | clear |" in text
     # A sweep's programs pooled with the cell: 8 runs of one method.
     cell(tmp_path / "b", "agpo-iforest", [0.0, 0.0, 0.0, 2.0], [1.0, 1.0, 1.0, 1.0],
@@ -610,7 +610,7 @@ def test_targets_reads_both_measures_and_refuses_bad_folders(tmp_path, capsys):
     targets.main(["--task", "task", "--agpo", str(tmp_path / "a"), "--contenders",
                   str(tmp_path / "c"), "--source1", "20", "--pool", str(tmp_path / "b" / "sweep.json")])
     out = capsys.readouterr().out
-    assert "| agpo-iforest | 5.2 ± 4.8 | 5 of 8 | 6 of 8 | 3.0 ± 2.0 | 26% |" in out
+    assert "| agpo-iforest | 5.2 ± 4.8 | 5 of 8 | 6 of 8 | 3.0 ± 2.0 | 40.6% | 26% |" in out
     with pytest.raises(SystemExit):
         targets.main(["--task", "task", "--agpo", str(tmp_path / "none"), "--contenders",
                       str(tmp_path / "c"), "--source1", "1"])

@@ -6,9 +6,9 @@
 
 One row per method: the final deterministic eval (mean ± std over seeds, and the seeds
 above `--reached`), the runs that found the reward (more than 10% of some chunk's training
-episodes rewarded), the training rollouts' episode return in the last chunk (the
-stochastic policy that learns, which a failing deterministic eval does not show) and the
-final mean as a share of Source 1's return. Then each AGPO detector against each
+episodes rewarded), the training rollouts' episode return and rewarded share in the last
+chunk (the stochastic policy that learns, which a failing deterministic eval does not
+show) and the final mean as a share of Source 1's return. Then each AGPO detector against each
 contender, and RND against PPO, as a difference of means with its standard error, on both
 measures; "clear" marks a difference larger than its standard error.
 
@@ -49,13 +49,12 @@ def summary(record: dict, reached: float) -> dict:
     share = _chunks(record, "train/rewarded_episode_share", len(final))
     found = int((np.nan_to_num(share, nan=0.0) > FOUND).any(0).sum())
     return dict(final=final, train=train, reached=int((final > reached).sum()), seeds=len(final),
-                found=found)
+                found=found, rewarded=share[-1])
 
 
 def pooled(a: dict, b: dict) -> dict:
     """One method's runs from two summaries."""
-    return dict(final=np.concatenate([a["final"], b["final"]]),
-                train=np.concatenate([a["train"], b["train"]]),
+    return dict(**{k: np.concatenate([a[k], b[k]]) for k in ("final", "train", "rewarded")},
                 **{k: a[k] + b[k] for k in ("reached", "seeds", "found")})
 
 
@@ -94,13 +93,14 @@ def _stat(x: np.ndarray) -> str:
 
 def table(cells: Dict[str, dict], source1: float) -> str:
     lines = ["| method | final eval | runs at the reward (final) | runs that found it (training) "
-             "| training return, last chunk | share of Source 1 |",
-             "|---|---:|---:|---:|---:|---:|"]
+             "| training return, last chunk | rewarded episodes, last chunk | share of Source 1 |",
+             "|---|---:|---:|---:|---:|---:|---:|"]
     for method in CONTENDERS + AGPO:
         if method in cells:
             c = cells[method]
             lines.append(f"| {method} | {_stat(c['final'])} | {c['reached']} of {c['seeds']} | "
                          f"{c['found']} of {c['seeds']} | {_stat(c['train'])} | "
+                         f"{100 * np.nanmean(c['rewarded']):.1f}% | "
                          f"{100 * c['final'].mean() / source1:.0f}% |")
     lines += ["", "| comparison | measure | difference (s.e.) | |", "|---|---|---:|---|"]
     for left, right, measure, d, se in comparisons(cells):
