@@ -5,9 +5,12 @@
     python -m agpo_jax.play runs/maze_agpo_X --picture maze.png     # the maze: paths drawn
     python -m agpo_jax.play runs/halfcheetah_agpo_X --video run.mp4  # MuJoCo tasks (.mp4 .gif .html)
     python -m agpo_jax.play --source halfcheetah:1 --video s1.gif   # a shipped demonstrator
+    python -m agpo_jax.play --source CELL_policies.npz:3            # a file's 3rd policy
 
 It loads the run's latest checkpoint (agpo_jax.load_policy), or with `--source TASK:N`
-Source N of the task's shipped demonstrators (agpo_jax.demos.policies), runs `--episodes`
+Source N of the task's shipped demonstrators (agpo_jax.demos.policies), or with `--source
+FILE.npz:N` the N-th policy of any file of that format (make_demos' sources, the final
+policies that experiments/fig5.py keeps beside each cell's record), runs `--episodes`
 episodes of the policy's mean action on fresh envs in one jitted scan, and prints the
 task return's mean and std. On the maze `--picture` draws each episode's path over the
 walls, the start and the goal. On the MuJoCo tasks `--video` renders the first episode
@@ -91,7 +94,8 @@ def main(argv=None) -> None:
     parser.add_argument("run_dir", nargs="?")
     parser.add_argument("--source", default=None, metavar="TASK:N",
                         help="instead of a run: Source N (1-4) of a task's shipped "
-                             "demonstrators, e.g. halfcheetah:1")
+                             "demonstrators, e.g. halfcheetah:1; or FILE.npz:N, the N-th "
+                             "policy of a policy file")
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0, help="the eval episodes' key")
     parser.add_argument("--policy-seed", type=int, default=0, help="which of the run's seeds")
@@ -111,7 +115,7 @@ def main(argv=None) -> None:
     if args.episodes < 1:
         fail("--episodes must be at least 1")
     if args.source:
-        (env_name, source), episode_length = _source_of(args.source, fail), None
+        (env_name, path, source), episode_length = _source_of(args.source, fail), None
     else:
         env_name, episode_length = _run_of(args.run_dir, fail)
     if args.picture and not env_name.startswith("maze"):
@@ -125,8 +129,9 @@ def main(argv=None) -> None:
     import jax
 
     if args.source:
-        from agpo_jax.demos import policies, sources_path
-        policy, whose = policies.load_policy(sources_path(env_name), source - 1).act, f"Source {source}"
+        from agpo_jax.demos import policies
+        chosen = policies.load_policy(path, source - 1)
+        policy, whose = chosen.act, chosen.info.get("name", f"Source {source}").split(":")[0]
     else:
         from agpo_jax.api import load_policy
         from agpo_jax.checkpoint import CheckpointError
@@ -156,24 +161,32 @@ def _run_of(run_dir: str, fail):
 
 
 def _source_of(text: str, fail):
-    """(env name, source number) of --source TASK:N, checked against the shipped files."""
+    """(env name, policy file, number) of --source TASK:N or FILE.npz:N, checked."""
     from agpo_jax import envs
     from agpo_jax.demos import policies, sources_path
 
     task, _, number = text.rpartition(":")
     if not task or not number.isdigit():
-        fail(f"--source {text}: write it as TASK:N, e.g. halfcheetah:1")
-    try:
-        envs.check_name(task)
-    except envs.EnvError as error:
-        fail(f"--source {text}: {error}")
-    path = sources_path(task)
-    if not os.path.exists(path):
-        fail(f"--source {text}: no demonstrator policies ship for {task}")
-    count = len(policies.read_header(path)["sources"])
+        fail(f"--source {text}: write it as TASK:N or FILE.npz:N, e.g. halfcheetah:1")
+    if task.endswith(".npz"):
+        path = task
+        if not os.path.exists(path):
+            fail(f"--source {text}: {path} does not exist")
+        header = policies.read_header(path)
+        task, what = header["env"], f"{path} holds policies"
+    else:
+        try:
+            envs.check_name(task)
+        except envs.EnvError as error:
+            fail(f"--source {text}: {error}")
+        path, what = sources_path(task), f"{task} ships Sources"
+        if not os.path.exists(path):
+            fail(f"--source {text}: no demonstrator policies ship for {task}")
+        header = policies.read_header(path)
+    count = len(header["sources"])
     if not 1 <= int(number) <= count:
-        fail(f"--source {text}: {task} ships Sources 1..{count}")
-    return task, int(number)
+        fail(f"--source {text}: {what} 1..{count}")
+    return task, path, int(number)
 
 
 def _video(args, env_name: str, policy, episode_length) -> str:

@@ -208,9 +208,10 @@ def cell_record(task, method, seeds, betas, config, cell, ran, batch) -> dict:
 
 def save_final_policies(path: str, config, state, record: dict) -> str:
     """Every program's final policy beside the cell's record (PATH_policies.npz, in
-    agpo_jax.demos.policies' format: `load_policy(file, k)` is program k's), so that a cell's
-    outcome can be examined after it ran: how its policies move, what they return when
-    sampled. Returns the file's name, relative to the record's folder."""
+    agpo_jax.demos.policies' format: `load_policy(file, k)` is program k's, `python -m
+    agpo_jax.play --source FILE:N` plays program N - 1), so that a cell's outcome can be
+    examined after it ran: how its policies move. Returns the file's name, relative to the
+    record's folder."""
     import jax
 
     from agpo_jax import envs
@@ -219,7 +220,7 @@ def save_final_policies(path: str, config, state, record: dict) -> str:
     env = envs.make(config.env)
     lanes, seeds = len(record["task_return"][-1]), record["seeds"]
     betas = record.get("beta") or [None] * lanes
-    sources = [dict(name=f"program {k}: seed {k % seeds}" +
+    sources = [dict(name=f"program {k + 1} of {lanes}: seed {k % seeds}" +
                     ("" if betas[k] is None else f", beta {betas[k]:g}"),
                     seed=k % seeds, beta=betas[k], final_return=record["task_return"][-1][k])
                for k in range(lanes)]

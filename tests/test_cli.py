@@ -156,6 +156,8 @@ def test_play_evaluates_a_run_and_draws_the_maze(tmp_path, capsys):
     (["--source", "maze:1"], "no demonstrator policies ship for maze"),
     (["--source", "halfcheetah:5"], "halfcheetah ships Sources 1..4"),
     (["--source", "halfcheetah:1", "--picture", "p.png"], "--picture draws maze runs"),
+    (["--source", "nope.npz:1"], "nope.npz does not exist"),
+    (["--source", "agpo_jax/data/halfcheetah_sources.npz:9"], "holds policies 1..4"),
 ])
 def test_play_source_flags_fail_in_one_line(argv, message, capsys):
     from agpo_jax import play
@@ -183,6 +185,11 @@ def test_play_source_plays_the_shipped_demonstrator(capsys, monkeypatch):
         capsys.readouterr().out
     expected = policies.load_policy(sources_path("cartpole_swingup"), 1).act(jnp.ones((3, 5)))
     assert seen["env"] == "cartpole_swingup" and seen["action"].shape == (3, 1)
+    np.testing.assert_allclose(seen["action"], np.asarray(expected), rtol=1e-6)
+    # Any policy file by its path: its env from the file's header.
+    seen.clear()
+    play.main(["--source", sources_path("cartpole_swingup") + ":2", "--episodes", "2"])
+    assert "(Source 2's policy" in capsys.readouterr().out and seen["env"] == "cartpole_swingup"
     np.testing.assert_allclose(seen["action"], np.asarray(expected), rtol=1e-6)
 
 
