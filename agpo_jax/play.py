@@ -1,4 +1,4 @@
-"""`python -m agpo_jax.play RUN_DIR`: a trained run's deterministic policy, evaluated and drawn.
+"""`python -m agpo_jax.play RUN_DIR`: a trained run's policy, evaluated and drawn.
 
     python -m agpo_jax.play runs/maze_agpo_X                       # return ± std, 10 episodes
     python -m agpo_jax.play runs/maze_agpo_X --episodes 50 --seed 1
@@ -11,10 +11,11 @@ It loads the run's latest checkpoint (agpo_jax.load_policy), or with `--source T
 Source N of the task's shipped demonstrators (agpo_jax.demos.policies), or with `--source
 FILE.npz:N` the N-th policy of any file of that format (make_demos' sources, the final
 policies that experiments/fig5.py keeps beside each cell's record), runs `--episodes`
-episodes of the policy's mean action on fresh envs in one jitted scan, and prints the
-task return's mean and std. On the maze `--picture` draws each episode's path over the
-walls, the start and the goal. On the MuJoCo tasks `--video` renders the first episode
-(agpo_jax.video: MuJoCo's renderer, or Brax's HTML viewer for .html).
+episodes of the policy's mean action (`--sample`: actions drawn from it, as in training)
+on fresh envs in one jitted scan, and prints the task return's mean and std. On the maze
+`--picture` draws each episode's path over the walls, the start and the goal. On the
+MuJoCo tasks `--video` renders one episode of the mean action (agpo_jax.video: MuJoCo's
+renderer, or Brax's HTML viewer for .html).
 """
 
 from __future__ import annotations
@@ -28,8 +29,10 @@ from typing import Optional
 import numpy as np
 
 
-def rollout(env_name: str, policy, episodes: int, key, episode_length: Optional[int] = None):
-    """(task returns [episodes], observations [T + 1, episodes, obs], alive [T + 1, episodes])."""
+def rollout(env_name: str, policy, episodes: int, key, episode_length: Optional[int] = None,
+            sample: bool = False):
+    """(task returns [episodes], observations [T + 1, episodes, obs], alive [T + 1, episodes]).
+    With `sample` the policy's actions are drawn (policy(obs, key)), else its mean actions."""
     import jax
     import jax.numpy as jnp
 
@@ -43,15 +46,16 @@ def rollout(env_name: str, policy, episodes: int, key, episode_length: Optional[
     def run(key):
         state = batched.reset(jax.random.split(key, episodes))
 
-        def step(carry, _):
+        def step(carry, key):
             state, total, alive = carry
-            state = batched.step(state, policy(state.obs))
+            state = batched.step(state, policy(state.obs, key) if sample else policy(state.obs))
             total = total + alive * state.metrics["task_reward"]
             alive_next = alive * (1.0 - state.done)
             return (state, total, alive_next), (state.obs, alive)  # no auto-reset here
 
         init = (state, jnp.zeros(episodes), jnp.ones(episodes))
-        (_, total, _), (path, alive) = jax.lax.scan(step, init, None, length=length)
+        steps = jax.random.split(jax.random.fold_in(key, 1), length)  # the samples' keys
+        (_, total, _), (path, alive) = jax.lax.scan(step, init, steps)
         return total, jnp.concatenate([state.obs[None], path]), jnp.concatenate(
             [jnp.ones((1, episodes)), alive])
 
@@ -106,6 +110,9 @@ def main(argv=None) -> None:
                         help="the maze only: draw the episodes' paths")
     parser.add_argument("--video", default=None, metavar="FILE",
                         help="MuJoCo tasks: one episode as .mp4, .gif or .html (Brax's viewer)")
+    parser.add_argument("--sample", action="store_true",
+                        help="draw the actions from the policy's distribution (the policy the "
+                             "training rollouts ran) instead of taking its mean")
     parser.add_argument("--camera", default=None,
                         help="the model's camera for --video (default: 'track' where it has one)")
     args = parser.parse_args(argv)
@@ -141,9 +148,10 @@ def main(argv=None) -> None:
             fail(error)
         whose = f"seed {args.policy_seed}"
     returns, observations, alive = rollout(env_name, policy, args.episodes,
-                                           jax.random.PRNGKey(args.seed), episode_length)
+                                           jax.random.PRNGKey(args.seed), episode_length,
+                                           sample=args.sample)
     print(f"{env_name}: return {returns.mean():.2f} ± {returns.std():.2f} over {args.episodes} "
-          f"episodes ({whose}'s policy, deterministic)")
+          f"episodes ({whose}'s policy, {'sampled' if args.sample else 'deterministic'})")
     if args.picture:
         print(f"paths: {draw_maze(args.picture, env_name, observations, alive, returns)}")
     if args.video:

@@ -139,6 +139,15 @@ def test_play_evaluates_a_run_and_draws_the_maze(tmp_path, capsys):
     assert info.value.code == 2 and "does not exist; give a run folder" in capsys.readouterr().err
     play.main([out, "--episodes", "2", "--step", "2"])  # the run keeps evals 2 and 3
     assert "over 2 episodes" in capsys.readouterr().out
+    # --sample: the same episodes' starts, the actions drawn (reproducibly, by --seed).
+    import jax
+    from agpo_jax.api import load_policy
+    policy, key = load_policy(out), jax.random.PRNGKey(3)
+    paths = [play.rollout("maze", policy, 2, key, 40, sample=s)[1] for s in (False, True, True)]
+    np.testing.assert_array_equal(paths[0][0], paths[1][0])
+    assert not np.allclose(paths[0], paths[1]) and np.array_equal(paths[1], paths[2])
+    play.main([out, "--episodes", "2", "--sample"])
+    assert "seed 0's policy, sampled)" in capsys.readouterr().out
     for argv, message in [(["--step", "1"], "keeps the checkpoints of evals [2, 3], not 1"),
                           (["--video", "v.mp4"], "the maze has no 3-D model; draw its paths"),
                           (["--video", "v.avi"], "give a file ending in .mp4, .gif, .html")]:
@@ -175,8 +184,8 @@ def test_play_source_plays_the_shipped_demonstrator(capsys, monkeypatch):
     from agpo_jax.demos import policies, sources_path
     seen = {}
 
-    def rollout(env_name, policy, episodes, key, episode_length=None):
-        seen.update(env=env_name, action=np.asarray(policy(jnp.ones((3, 5)))))
+    def rollout(env_name, policy, episodes, key, episode_length=None, sample=False):
+        seen.update(env=env_name, action=np.asarray(policy(jnp.ones((3, 5)))), sample=sample)
         return np.array([1.0, 3.0]), None, None
 
     monkeypatch.setattr(play, "rollout", rollout)
@@ -186,11 +195,30 @@ def test_play_source_plays_the_shipped_demonstrator(capsys, monkeypatch):
     expected = policies.load_policy(sources_path("cartpole_swingup"), 1).act(jnp.ones((3, 5)))
     assert seen["env"] == "cartpole_swingup" and seen["action"].shape == (3, 1)
     np.testing.assert_allclose(seen["action"], np.asarray(expected), rtol=1e-6)
+    play.main(["--source", "cartpole_swingup:2", "--episodes", "2", "--sample"])
+    assert "(Source 2's policy, sampled)" in capsys.readouterr().out
     # Any policy file by its path: its env from the file's header.
     seen.clear()
     play.main(["--source", sources_path("cartpole_swingup") + ":2", "--episodes", "2"])
     assert "(Source 2's policy" in capsys.readouterr().out and seen["env"] == "cartpole_swingup"
     np.testing.assert_allclose(seen["action"], np.asarray(expected), rtol=1e-6)
+
+
+def test_a_policy_samples_its_distribution_with_a_key_and_acts_its_mean_without():
+    import jax
+    import jax.numpy as jnp
+
+    from agpo_jax.nn import make_policy_fn, networks, normalizer
+    net = networks.make_policy_network(3, 2, (8,), final_scale=1.0)
+    params = net.init(jax.random.PRNGKey(0))
+    act = make_policy_fn(net.apply, True)(params, normalizer.init(3))
+    obs = jnp.linspace(-1, 1, 12).reshape(4, 3)
+    mean = np.tanh(np.split(np.asarray(net.apply(params, obs)), 2, axis=-1)[0])
+    np.testing.assert_allclose(np.asarray(act(obs)), mean, rtol=1e-6)
+    draws = np.stack([np.asarray(act(obs, jax.random.PRNGKey(k))) for k in range(400)])
+    assert np.abs(draws).max() < 1 and draws.std(0).min() > 0.05  # drawn, inside the box
+    # The draws' mean in the raw space is the network's mean.
+    np.testing.assert_allclose(np.arctanh(draws).mean(0), np.arctanh(mean), atol=0.15)
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -42,10 +42,11 @@ def _network(header):
 
 
 def policy_act(header: Dict[str, Any]):
-    """((params, obs_stats), obs) -> deterministic action, for the policies a header describes
-    (its obs_size, action_size, policy_hidden and normalize_observations)."""
+    """((params, obs_stats), obs[, key]) -> the mean action, or with a key a sampled one, for
+    the policies a header describes (its obs_size, action_size, policy_hidden and
+    normalize_observations)."""
     make = make_policy_fn(_network(header).apply, header["normalize_observations"])
-    return lambda policy, obs: make(*policy)(obs)
+    return lambda policy, obs, key=None: make(*policy)(obs, key)
 
 
 def save_policies(path: str, header: Dict[str, Any], params: Sequence[Any],
