@@ -41,7 +41,9 @@ experiments/results/agpo_ablations.md; the README lists the same):
 - A_d reads the standardised (s, a), in which |a| dominates (`demo_action_weight`,
   `demo_inputs=state` are the alternatives).
 - PPO normalises advantages per minibatch, so with a zero reward the update barely depends
-  on beta (`normalize_advantages=false` is the alternative).
+  on beta (`normalize_advantages=false` is the alternative). On sparse cartpole at its
+  preset, raw advantages lost at every beta in 0.01-1 (+167.5, s.e. 42.6, for normalised,
+  25 runs each, iforest), and with normalised ones beta ordered nothing.
 """
 
 from __future__ import annotations
