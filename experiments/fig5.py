@@ -224,10 +224,8 @@ def save_final_policies(path: str, config, state, record: dict) -> str:
                     ("" if betas[k] is None else f", beta {betas[k]:g}"),
                     seed=k % seeds, beta=betas[k], final_return=record["task_return"][-1][k])
                for k in range(lanes)]
-    header = dict(env=config.env, obs_size=env.observation_size, action_size=env.action_size,
-                  policy_hidden=list(config.ppo.policy_hidden),
-                  normalize_observations=config.ppo.normalize_observations, sources=sources,
-                  commit=record["commit"], command=record["command"])
+    header = policies.policy_header(config.env, env, config, sources=sources,
+                                    commit=record["commit"], command=record["command"])
     pick = lambda tree, k: jax.tree.map(lambda x: x[k], tree)
     name = os.path.splitext(os.path.basename(path))[0] + "_policies.npz"
     os.makedirs(os.path.dirname(path), exist_ok=True)

@@ -71,21 +71,30 @@ def half_width(task: str, target: float) -> float:
     return 0.5 if task == "reacher" else 0.15 * abs(target)
 
 
+def _snapshots(eval_returns: np.ndarray) -> list:
+    """(return, eval index, seed) of every snapshot."""
+    return [(float(eval_returns[e, s]), e, s) for e in range(eval_returns.shape[0])
+            for s in range(eval_returns.shape[1])]
+
+
+def _nearest(flat: list, targets, chosen=()) -> list:
+    """`chosen` (eval index, seed) pairs, then for each target the unused snapshot whose
+    return lies nearest it (the later eval on a tie)."""
+    chosen = list(chosen)
+    for target in targets:
+        rest = [c for c in flat if c[1:] not in chosen]
+        chosen.append(min(rest, key=lambda c: (abs(c[0] - target), -c[1]))[1:])
+    return chosen
+
+
 def choose_sources(eval_returns: np.ndarray, fractions=FRACTIONS):
     """eval_returns [evals, seeds] -> four (eval index, seed) snapshots, Source 1 first.
 
     Source 1 is the best snapshot; each other source is the unused snapshot whose return
     lies nearest to worst + fraction * (best - worst)."""
-    flat = [(float(eval_returns[e, s]), e, s) for e in range(eval_returns.shape[0])
-            for s in range(eval_returns.shape[1])]
-    best = max(flat)
-    worst = min(flat)[0]
-    chosen = [best]
-    for fraction in fractions:
-        target = worst + fraction * (best[0] - worst)
-        rest = [c for c in flat if c[1:] not in [x[1:] for x in chosen]]
-        chosen.append(min(rest, key=lambda c: (abs(c[0] - target), -c[1])))
-    return [(e, s) for _, e, s in chosen]
+    flat = _snapshots(eval_returns)
+    best, worst = max(flat), min(flat)[0]
+    return _nearest(flat, [worst + f * (best[0] - worst) for f in fractions], [best[1:]])
 
 
 def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path, eval_batch=0):
@@ -142,15 +151,8 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
 
 def choose_for_targets(eval_returns: np.ndarray, targets):
     """eval_returns [evals, seeds] -> one (eval index, seed) snapshot per target, in the
-    targets' order: the unused snapshot whose return lies nearest it (the later eval on a
-    tie)."""
-    flat = [(float(eval_returns[e, s]), e, s) for e in range(eval_returns.shape[0])
-            for s in range(eval_returns.shape[1])]
-    chosen = []
-    for target in targets:
-        rest = [c for c in flat if c[1:] not in chosen]
-        chosen.append(min(rest, key=lambda c: (abs(c[0] - target), -c[1]))[1:])
-    return chosen
+    targets' order: the unused snapshot whose return lies nearest it."""
+    return _nearest(_snapshots(eval_returns), targets)
 
 
 def band_check(task: str, targets, means) -> list:
@@ -395,8 +397,8 @@ def _save(args, task, sources, counts, policy_header, provenance, log):
 
 
 def _record(args, task, config, provenance, rows, status, compile_s, train_s, header_sources,
-            rescored, sources, checks, pool_file, sources_file, wall_s) -> dict:
-    """The run's JSON record (POOL_TASK_demos.json)."""
+            rescored, sources, checks, pool_file, sources_file, wall_s, **more) -> dict:
+    """The run's JSON record (POOL_TASK_demos.json), with the fields `more` adds."""
     summary = dict(task=task, device=provenance["device"], date=provenance["date"],
                    commit=provenance["commit"], command=provenance["made_by"],
                    config=config.flat(), seeds=args.seeds, compile_s=compile_s, train_s=train_s,
@@ -407,7 +409,7 @@ def _record(args, task, config, provenance, rows, status, compile_s, train_s, he
                    rescored_returns=None if rescored is None else rescored.tolist(),
                    chosen=[dict(eval_index=s["eval_index"], seed=s["seed"]) for s in sources],
                    reload_check=checks, pool_mb=os.path.getsize(pool_file) / 2**20,
-                   sources_mb=os.path.getsize(sources_file) / 2**20, wall_s=wall_s)
+                   sources_mb=os.path.getsize(sources_file) / 2**20, wall_s=wall_s, **more)
     return summary
 
 
@@ -441,9 +443,7 @@ def main(argv=None):
         return None
     _write_curve(os.path.join(args.out, f"{task}_train.csv"), rows, args.seeds)
     episode_length = config.episode_length or env.episode_length
-    policy_header = dict(env=pool_task, obs_size=env.observation_size, action_size=env.action_size,
-                         policy_hidden=list(config.ppo.policy_hidden),
-                         normalize_observations=config.ppo.normalize_observations)
+    policy_header = policies.policy_header(pool_task, env, config)
     act = policies.policy_act(policy_header)
     eval_returns, rescored = np.array([r[2:] for r in rows]), None
     if args.rescore_episodes:
@@ -470,8 +470,7 @@ def main(argv=None):
         log(policies.describe_check(check))
     summary = _record(args, pool_task, config, provenance, rows, status, compile_s, train_s,
                       header_sources, rescored, sources, checks, pool_file, sources_file,
-                      time.time() - t_start)
-    summary.update(trained_on=task, bands=bands)
+                      time.time() - t_start, trained_on=task, bands=bands)
     _dump(os.path.join(args.out, f"{pool_task}_demos.json"), summary)
     log(f"wrote {pool_file} ({summary['pool_mb']:.2f} MB) and {sources_file}; "
         f"wall {summary['wall_s']:.0f} s")

@@ -41,6 +41,14 @@ def _network(header):
                                         tuple(header["policy_hidden"]))
 
 
+def policy_header(env_name: str, env, config, **more) -> Dict[str, Any]:
+    """The header fields that rebuild the policies of a run of `config` on `env` (an
+    agpo_jax Env; `env_name` is what the policies are scored on), with `more` added."""
+    return dict(env=env_name, obs_size=env.observation_size, action_size=env.action_size,
+                policy_hidden=list(config.ppo.policy_hidden),
+                normalize_observations=config.ppo.normalize_observations, **more)
+
+
 def policy_act(header: Dict[str, Any]):
     """((params, obs_stats), obs[, key]) -> the mean action, or with a key a sampled one, for
     the policies a header describes (its obs_size, action_size, policy_hidden and
