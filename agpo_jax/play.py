@@ -14,7 +14,7 @@ policies that experiments/fig5.py keeps beside each cell's record), runs `--epis
 episodes of the policy's mean action (`--sample`: actions drawn from it, as in training)
 on fresh envs in one jitted scan, and prints the task return's mean and std. On the maze
 `--picture` draws each episode's path over the walls, the start and the goal. On the
-MuJoCo tasks `--video` renders one episode of the mean action (agpo_jax.video: MuJoCo's
+MuJoCo tasks `--video` renders one episode of the same actions (agpo_jax.video: MuJoCo's
 renderer, or Brax's HTML viewer for .html).
 """
 
@@ -204,7 +204,8 @@ def _video(args, env_name: str, policy, episode_length) -> str:
 
     env = envs.make(env_name)
     try:
-        episode = video.record(env, policy, jax.random.PRNGKey(args.seed), episode_length)
+        episode = video.record(env, policy, jax.random.PRNGKey(args.seed), episode_length,
+                               sample=args.sample)
         return video.write(args.video, env, episode, camera=args.camera)
     except video.VideoError as error:
         sys.exit(f"python -m agpo_jax.play: error: {error}")

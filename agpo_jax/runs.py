@@ -318,7 +318,7 @@ def make_recorder(env, trainer, config):
     from agpo_jax import video
     from agpo_jax.trainer import episode_length
 
-    return video.recorder(env, lambda p, obs: trainer.policy(*p)(obs),
+    return video.recorder(env, lambda p, obs, _: trainer.policy(*p)(obs),
                           episode_length(config, env))
 
 
@@ -349,6 +349,21 @@ def _start(options: RunOptions, config, trainer, group: int, saver):
         raise RunStopped(str(error)) from None
 
 
+def steps_note(config) -> Optional[str]:
+    """A line when the run takes more than 5% fewer or more env steps than total_steps asks:
+    each of num_evals evals takes whole updates, so the total rounds to num_evals x updates
+    per eval x steps per update. Names the num_evals that comes nearest from below."""
+    asked, taken = config.total_steps, config.num_evals * config.steps_per_eval
+    if abs(taken - asked) <= 0.05 * asked:
+        return None
+    updates = max(1, asked // config.steps_per_update)
+    evals = updates // config.updates_per_eval if updates >= config.num_evals else updates
+    hint = (f"; --num-evals {evals} takes {evals * config.updates_per_eval * config.steps_per_update:,}"
+            if evals != config.num_evals else "")
+    return (f"note: this run takes {taken:,} env steps of the {asked:,} asked ({config.num_evals} "
+            f"evals x {config.updates_per_eval} update(s) x {config.steps_per_update:,} steps){hint}")
+
+
 def train(options: RunOptions, config, group: int, interrupts: Interrupts,
           on_eval=None) -> Dict[str, Any]:
     """Builds, restores (before compiling), compiles, then runs agpo_jax.loop and saves.
@@ -360,6 +375,9 @@ def train(options: RunOptions, config, group: int, interrupts: Interrupts,
     from agpo_jax.methods import build
 
     out = options.out
+    note = steps_note(config)
+    if note:
+        print(note)
     env = envs.make(config.env)
     demos = resolve_demos(config, env.observation_size, env.action_size) if config.uses_demos else None
     write_config(out, config, options.seeds)

@@ -1,6 +1,7 @@
 """Videos of a policy on the MuJoCo tasks, as Brax and Playground users make them.
 
-    frames = video.record(env, policy, key)              # one episode, deterministic
+    frames = video.record(env, policy, key)              # one episode of the mean action
+    frames = video.record(env, policy, key, sample=True) # drawn actions: policy(obs, key)
     video.write("run.mp4", env, frames)                  # or .gif, or .html (Brax tasks)
 
 `.mp4` and `.gif` are drawn by MuJoCo's renderer from each step's qpos (with
@@ -123,7 +124,8 @@ def _gl_remedy(reason: str) -> str:
 
 
 def recorder(env, act: Callable, length: Optional[int] = None) -> Callable:
-    """A jitted (params, key) -> Episode: one episode of act(params, obs) on a fresh env.
+    """A jitted (params, key) -> Episode: one episode of act(params, obs, key) on a fresh
+    env, `key` a fresh one each step (an act that samples draws with it).
 
     Taking the parameters as an argument lets a training run record after many evals
     with one compile."""
@@ -143,16 +145,17 @@ def recorder(env, act: Callable, length: Optional[int] = None) -> Callable:
     def run(params, key):
         state = env.reset(key)
 
-        def step(carry, _):
+        def step(carry, key):
             state, alive, total = carry
-            state = env.step(state, act(params, state.obs))
+            state = env.step(state, act(params, state.obs, key))
             total = total + alive * state.metrics["task_reward"]
             pipeline = state.physics.pipeline_state if brax else None
             return (state, alive * (1.0 - state.done), total), (qpos(state.physics), alive, pipeline)
 
         first = qpos(state.physics)
         (_, _, total), (path, alive, pipeline) = jax.lax.scan(
-            step, (state, jnp.float32(1.0), jnp.float32(0.0)), None, length=length)
+            step, (state, jnp.float32(1.0), jnp.float32(0.0)),
+            jax.random.split(jax.random.fold_in(key, 1), length))
         return jnp.concatenate([first[None], path]), alive, pipeline, total
 
     def episode(params, key) -> Episode:
@@ -165,9 +168,12 @@ def recorder(env, act: Callable, length: Optional[int] = None) -> Callable:
     return episode
 
 
-def record(env, policy: Callable, key, length: Optional[int] = None) -> Episode:
-    """One episode of `policy` (obs -> action, jittable) on a fresh env, until it ends."""
-    return recorder(env, lambda _, obs: policy(obs), length)(None, key)
+def record(env, policy: Callable, key, length: Optional[int] = None,
+           sample: bool = False) -> Episode:
+    """One episode of `policy` (obs -> action, jittable) on a fresh env, until it ends; with
+    `sample`, of its drawn actions (policy(obs, key))."""
+    act = (lambda _, obs, k: policy(obs, k)) if sample else (lambda _, obs, k: policy(obs))
+    return recorder(env, act, length)(None, key)
 
 
 def _camera(model, camera: Optional[str]):

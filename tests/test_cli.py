@@ -236,3 +236,19 @@ def test_bad_video_flags_fail_before_compile(argv, message, capsys, tmp_path, mo
     err = capsys.readouterr().err
     assert info.value.code == 2 and message in err and len(err.strip().splitlines()) == 1, err
     assert not os.path.exists(tmp_path / "run" / "config.json")
+
+
+def test_a_budget_that_rounds_far_from_the_ask_is_told():
+    """Each eval takes whole updates: 10M steps in 20 evals of one 327,680-step update is
+    6.6M, and the note names the num_evals that takes nearly all of it; 20M is within 5%."""
+    from agpo_jax.config import TrainConfig
+    from agpo_jax.presets import preset
+    from agpo_jax.runs import steps_note
+
+    config = lambda steps: TrainConfig(**{**preset("halfcheetah"), "env": "halfcheetah",
+                                          "total_steps": steps})
+    assert steps_note(config(20_000_000)) is None
+    assert steps_note(config(10_000_000)) == (
+        "note: this run takes 6,553,600 env steps of the 10,000,000 asked (20 evals x 1 "
+        "update(s) x 327,680 steps); --num-evals 30 takes 9,830,400")
+    assert "--num-evals 6 takes 1,966,080" in steps_note(config(2_000_000))

@@ -542,6 +542,47 @@ def test_the_ablation_rule_adopts_only_what_it_says(tmp_path):
         decide("absent")
 
 
+def test_the_beta_rule_compares_each_pair_with_the_shipped_cells(tmp_path, capsys):
+    """--decide-beta on hand-made records: each (normalisation, β) program group against the
+    base's own cells, on both choosing tasks, each task's records in its own folder."""
+    sys.path.insert(0, os.path.join(ROOT, "experiments", "analysis"))
+    import ablation_table
+
+    spread = [-1.0, 1.0, -1.0, 1.0, 0.0]
+    shipped = {"maze": 0.05, "cartpole_swingup_sparse": 0.1}
+    folders = {task: tmp_path / task.split("_")[0] for task in ablation_table.CHOOSING_TASKS}
+    for task, records in folders.items():
+        for method in ablation_table.DETECTORS:
+            base = records / task / "base"
+            base.mkdir(parents=True, exist_ok=True)
+            (base / f"{task}__{method}.json").write_text(json.dumps(
+                {"method": method, "task_return": [[10 + x for x in spread]]}))
+            for value, lift in (("true", {0.01: 0.1, 1.0: 5.0}), ("false", {0.01: -5.0, 1.0: 2.0})):
+                if task == "maze" and value == "false":
+                    lift = {0.01: -5.0, 1.0: -0.2}  # within one s.e. of the shipped cells
+                sweep = records / task / f"base+normalize_advantages={value}" / "beta"
+                sweep.mkdir(parents=True, exist_ok=True)
+                betas = [b for b in lift for _ in spread]
+                finals = [10 + lift[b] + x for b in lift for x in spread]
+                (sweep / f"{task}__{method}.json").write_text(json.dumps(
+                    {"method": method, "beta": betas, "task_return": [finals]}))
+    records = {task: str(folder) for task, folder in folders.items()}
+    passing, diffs = ablation_table.decide_beta("base", shipped, records)
+    # Ahead on both by a little (normalised, 0.01); clearly on both (normalised, 1); clearly
+    # on cartpole and within one s.e. on the maze (raw, 1); behind on both (raw, 0.01).
+    assert sorted(passing) == [(False, 1.0), (True, 0.01), (True, 1.0)]
+    assert diffs[(True, 1.0)]["maze"][0] == pytest.approx(5.0)
+    assert diffs[(False, 1.0)]["maze"][0] == pytest.approx(-0.2)
+    ablation_table.main(["--decide-beta", "base", "--records", records["maze"], "--records-of",
+                         f"cartpole_swingup_sparse={records['cartpole_swingup_sparse']}"])
+    out = capsys.readouterr().out
+    assert "| raw | 0.01 | -5.00 (0.40) | -5.00 (0.40) | no |" in out and "adopt: (raw, β = 1)" in out
+    with pytest.raises(SystemExit):
+        ablation_table.main(["--decide-beta", "base", "--records-of", "hopper=x"])
+    with pytest.raises(SystemExit):
+        ablation_table.main(["--decide-beta", "absent", "--records", records["maze"]])
+
+
 def test_entropy_probe_records_the_policy_scale(tmp_path, capsys):
     import entropy_probe
     with pytest.raises(SystemExit):
@@ -615,3 +656,42 @@ def test_targets_reads_both_measures_and_refuses_bad_folders(tmp_path, capsys):
         targets.main(["--task", "task", "--agpo", str(tmp_path / "none"), "--contenders",
                       str(tmp_path / "c"), "--source1", "1"])
     assert "is not a folder" in capsys.readouterr().err
+
+
+def test_motion_tells_balancing_from_swinging_through(tmp_path, capsys):
+    """motion.py's measures on made-up cartpole observations: a balance at the top, one off
+    the centre, a pole that spins through the top each revolution, and one that hangs."""
+    sys.path.insert(0, os.path.join(ROOT, "experiments", "analysis"))
+    import numpy as np
+    import motion
+
+    steps = 1000
+    theta = {"balance": np.where(np.arange(steps + 1) < 50, np.pi, 0.0),
+             "spin": np.arange(steps + 1) * 0.05,  # a revolution in about 126 steps
+             "hang": np.full(steps + 1, np.pi)}
+    rows = {}
+    for name, angle in theta.items():
+        obs = np.zeros((steps + 1, 1, 5))
+        obs[..., 1], obs[..., 2], obs[..., 4] = np.cos(angle)[:, None], np.sin(angle)[:, None], 0.0
+        if name == "spin":
+            obs[..., 4] = 6.0
+        rows[name] = motion.motion(obs, np.ones((steps + 1, 1)))
+    off = np.zeros((steps + 1, 1, 5))
+    off[..., 0], off[..., 1] = 0.6, 1.0
+    rows["off"] = motion.motion(off, np.ones((steps + 1, 1)))
+
+    assert rows["balance"]["longest"] == steps + 1 - 50 and rows["balance"]["passes"] == 1
+    assert motion.pattern(rows["balance"]) == "balances"
+    assert motion.pattern(dict(rows["balance"], longest=50)) == "holds briefly"
+    assert motion.pattern(rows["off"]) == "balances off-centre" and rows["off"]["off_centre"] == 1
+    assert rows["spin"]["passes"] >= 7 and rows["spin"]["longest"] <= 5
+    assert rows["spin"]["speed_at_top"] == 6.0 and motion.pattern(rows["spin"]) == "swings through"
+    assert rows["hang"]["upright"] == 0 and motion.pattern(rows["hang"]) == "stays below"
+
+    maze = tmp_path / "maze_policies.npz"
+    np.savez(maze, header=np.array(json.dumps({"env": "maze", "sources": [{}]})))
+    with pytest.raises(SystemExit):
+        motion.main([str(maze)])
+    assert "holds maze policies; this reads cartpole motion only" in capsys.readouterr().err
+    assert motion.labels(["a/x/p.npz", "a/y/p.npz"]) == {"a/x/p.npz": "x/p.npz", "a/y/p.npz": "y/p.npz"}
+    assert motion.labels(["a/x/p.npz"]) == {"a/x/p.npz": "p.npz"}

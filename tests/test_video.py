@@ -107,3 +107,45 @@ def test_an_nvidia_egl_without_its_loader_is_named(monkeypatch):
     assert "libglvnd" in video._gl_remedy(reason) and "LD_LIBRARY_PATH" in video._gl_remedy(reason)
     monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
     assert video._gl_remedy(reason).startswith("make video-deps")
+
+
+def test_a_sampled_episode_draws_its_actions_and_the_mean_one_does_not():
+    """video.record on a stand-in Playground env (a point moved by its action): the mean
+    action's episode stays at the origin, a sampled one moves, with a new key each step."""
+    from typing import NamedTuple
+
+    import jax
+    import jax.numpy as jnp
+
+    class Data(NamedTuple):
+        qpos: jax.Array
+
+    class Physics(NamedTuple):
+        data: Data
+
+    class State(NamedTuple):
+        obs: jax.Array
+        physics: Physics
+        done: jax.Array
+        metrics: dict
+
+    class Env:
+        episode_length = 6
+        unwrapped = type("Inner", (), {"playground_env": object()})()
+
+        def reset(self, key):
+            return State(jnp.zeros(1), Physics(Data(jnp.zeros(1))), jnp.float32(0.0),
+                         {"task_reward": jnp.float32(0.0)})
+
+        def step(self, state, action):
+            qpos = state.physics.data.qpos + action
+            return State(qpos, Physics(Data(qpos)), jnp.float32(0.0), {"task_reward": qpos[0]})
+
+    def policy(obs, key=None):
+        return jnp.zeros(1) if key is None else jax.random.normal(key, (1,))
+
+    mean = video.record(Env(), policy, jax.random.PRNGKey(0))
+    drawn = video.record(Env(), policy, jax.random.PRNGKey(0), sample=True)
+    assert mean.qpos.shape == drawn.qpos.shape == (7, 1) and not mean.qpos.any()
+    steps = np.diff(drawn.qpos[:, 0])
+    assert np.all(steps != 0) and len(set(np.round(steps, 6))) == 6

@@ -42,8 +42,9 @@ experiments/results/agpo_ablations.md; the README lists the same):
   `demo_inputs=state` are the alternatives).
 - PPO normalises advantages per minibatch, so with a zero reward the update barely depends
   on beta (`normalize_advantages=false` is the alternative). On sparse cartpole at its
-  preset, raw advantages lost at every beta in 0.01-1 (+167.5, s.e. 42.6, for normalised,
-  25 runs each, iforest), and with normalised ones beta ordered nothing.
+  preset, raw advantages lost at every beta in 0.01-1 (for normalised, 25 runs each:
+  +167.5, s.e. 42.6, iforest; +169.0, s.e. 50.9, ocsvm), with normalised ones beta ordered
+  nothing below 1, and no (beta, normalisation) pair passed the ablation rule.
 """
 
 from __future__ import annotations

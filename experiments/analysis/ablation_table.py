@@ -73,12 +73,10 @@ def score(task: str, setting: str, records: str = RECORDS):
     """A setting's score on a task (agpo_ablations.md's rule): the mean final return over
     seeds, averaged over the two detectors, and that average's standard error."""
     cells = {r["method"]: r for r in rows(task, float("-inf"), records) if r["setting"] == setting}
-    missing = [m for m in DETECTORS if m not in cells]
-    if missing:
-        raise ValueError(f"{task}/{setting} has no record of {', '.join(missing)}")
-    mean = float(np.mean([cells[m]["mean"] for m in DETECTORS]))
-    variance = sum(cells[m]["std"] ** 2 / cells[m]["seeds"] for m in DETECTORS) / len(DETECTORS) ** 2
-    return mean, float(np.sqrt(variance))
+    try:
+        return _pooled(cells)
+    except ValueError as error:
+        raise ValueError(f"{task}/{setting} has {error}") from None
 
 
 # The paper's side of each switch where the shipped side was ours (agpo_ablations.md's
@@ -115,6 +113,62 @@ def _wins(d1: float, se1: float, d2: float, se2: float) -> bool:
     return (d1 > 0 and d2 > 0) or (d1 > se1 and abs(d2) <= se2) or (d2 > se2 and abs(d1) <= se1)
 
 
+def _pooled(cells) -> tuple:
+    """The rule's score of {method: row} (the detectors' mean of seed means) and its s.e."""
+    missing = [m for m in DETECTORS if m not in cells]
+    if missing:
+        raise ValueError(f"no record of {', '.join(missing)}")
+    mean = float(np.mean([cells[m]["mean"] for m in DETECTORS]))
+    variance = sum(cells[m]["std"] ** 2 / cells[m]["seeds"] for m in DETECTORS) / len(DETECTORS) ** 2
+    return mean, float(np.sqrt(variance))
+
+
+def beta_pairs(task: str, base: str, records: str) -> dict:
+    """{(normalised, β): (score, s.e.)} of the β x advantage-normalisation programs run on
+    `base` (folders `base+normalize_advantages=V/beta/`)."""
+    groups: dict = {}
+    for r in beta_rows(task, float("-inf"), records):
+        name, _, value = r["setting"].rpartition("+normalize_advantages=")
+        if name == base:
+            groups.setdefault((value == "true", r["beta"]), {})[r["method"]] = r
+    return {pair: _pooled(cells) for pair, cells in sorted(groups.items())}
+
+
+def decide_beta(base: str, shipped_beta: dict, records: dict):
+    """The rule for β with the advantage normalisation: a (normalised, β) pair replaces the
+    shipped one (normalised, shipped_beta[task]; scored on `base`'s own cells) only if it is
+    better on both choosing tasks, or better on one by more than one standard error of the
+    difference and within one on the other. `records`: {task: folder}. Returns (the pairs
+    that pass, {pair: {task: (difference, s.e.)}})."""
+    shipped = {task: score(task, base, records[task]) for task in CHOOSING_TASKS}
+    pairs = {task: beta_pairs(task, base, records[task]) for task in CHOOSING_TASKS}
+    common = sorted(set.intersection(*(set(p) for p in pairs.values())))
+    if not common:
+        raise ValueError(f"no (normalisation, beta) pair of {base} is recorded on both "
+                         f"{' and '.join(CHOOSING_TASKS)}")
+    diffs = {pair: {task: (pairs[task][pair][0] - shipped[task][0],
+                           float(np.hypot(pairs[task][pair][1], shipped[task][1])))
+                    for task in CHOOSING_TASKS} for pair in common}
+    passing = [pair for pair, d in diffs.items() if _wins(*d[CHOOSING_TASKS[0]], *d[CHOOSING_TASKS[1]])]
+    return passing, diffs
+
+
+def _print_beta_decision(base: str, records: dict) -> None:
+    from agpo_jax.presets import preset
+    shipped = {task: preset(task).get("bonus_scale") for task in CHOOSING_TASKS}
+    passing, diffs = decide_beta(base, shipped, records)
+    print("| advantages | β | " + " | ".join(f"{t}: pair − shipped (s.e.)" for t in CHOOSING_TASKS)
+          + " | passes the rule |")
+    print("|---|---:|" + "---:|" * len(CHOOSING_TASKS) + "---|")
+    for pair, d in diffs.items():
+        cols = " | ".join(f"{d[t][0]:+.2f} ({d[t][1]:.2f})" for t in CHOOSING_TASKS)
+        print(f"| {'normalised' if pair[0] else 'raw'} | {pair[1]:g} | {cols} | "
+              f"{'yes' if pair in passing else 'no'} |")
+    print("shipped: " + ", ".join(f"{t} β = {b:g}, normalised" for t, b in shipped.items()))
+    print("adopt: " + (", ".join(f"({'normalised' if n else 'raw'}, β = {b:g})"
+                                 for n, b in passing) if passing else "none; the shipped pair stays"))
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", default="maze")
@@ -129,7 +183,24 @@ def main(argv=None):
     parser.add_argument("--stand-in", action="append", default=[], metavar="TASK=SETTING",
                         help="with --decide: on TASK, SETTING's cells are the alternative's "
                              "(the two run the same program there)")
+    parser.add_argument("--decide-beta", metavar="BASE",
+                        help="apply the rule to BASE's β x normalisation programs against the "
+                             "shipped pair, on the choosing tasks")
+    parser.add_argument("--records-of", action="append", default=[], metavar="TASK=DIR",
+                        help="with --decide-beta: TASK's records are in DIR (else --records)")
     args = parser.parse_args(argv)
+    if args.decide_beta:
+        records = {task: args.records for task in CHOOSING_TASKS}
+        for item in args.records_of:
+            task, _, folder = item.partition("=")
+            if task not in records:
+                parser.error(f"--records-of: {task} is not a choosing task ({', '.join(CHOOSING_TASKS)})")
+            records[task] = folder
+        try:
+            _print_beta_decision(args.decide_beta, records)
+        except ValueError as error:
+            parser.error(str(error))
+        return
     if args.decide:
         stand_in = dict(item.partition("=")[::2] for item in args.stand_in)
         unknown = sorted(set(stand_in) - set(CHOOSING_TASKS))

@@ -1,0 +1,191 @@
+"""How kept cartpole policies move: do they balance at the top, or swing through it?
+
+    python experiments/analysis/motion.py \\
+        experiments/results/contenders_u4/seeds25/cartpole_swingup_sparse__ppo_policies.npz \\
+        "DIR/beta/cartpole_swingup_sparse__agpo-ocsvm_policies.npz" --episodes 10 [--sample]
+
+Each file is a policy file (fig5's `<cell>_policies.npz`, make_demos' sources); every policy
+in it plays `--episodes` episodes of its task (the mean action, or drawn actions with
+`--sample`). The sparse swing-up pays 1 a step while the pole is within cos θ > 0.995 of
+upright and the cart within 0.25 of the centre (Playground's cartpole), so a policy that
+gets near the reward without holding it either passes the top without stopping (many
+passes, high angular speed there, short dwells) or balances off the centre (upright steps
+that are not rewarded). Per policy, over its episodes' live steps:
+
+- return: the sparse task return a episode;
+- upright: share of steps with the pole in the reward's angle band;
+- off-centre: share of steps upright with the cart outside the reward's band;
+- passes: entries into the angle band an episode;
+- longest: the longest stay in the band, in steps (mean over episodes);
+- speed at top: mean |dθ/dt| over upright steps (rad/s).
+
+A policy "balances" when its longest stay is at least `HOLD` steps, "holds briefly" when it
+is `BRIEF` to `HOLD` steps (up, then down again), and "swings through" when it enters the
+band at least `PASSES` times an episode without staying `BRIEF` steps.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import Dict, List
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, ROOT)
+sys.path.insert(0, os.path.join(ROOT, "experiments"))
+
+COS_BAND = 0.995   # Playground's _ANGLE_COSINE_RANGE lower end
+CART_BAND = 0.25   # Playground's _CART_RANGE half-width
+HOLD = 100         # steps: a stay this long is a balance (a tenth of an episode)
+BRIEF = 20         # steps: a stay this long that ends is a failed balance, not a pass
+PASSES = 3         # entries an episode: fewer is not a swing-through pattern
+# Playground cartpole observation: [cart x, cos θ, sin θ, dx/dt, dθ/dt] (one pole).
+X, COS, THETA_DOT = 0, 1, 4
+
+
+def _longest_run(flags: np.ndarray) -> int:
+    best = run = 0
+    for flag in flags:
+        run = run + 1 if flag else 0
+        best = max(best, run)
+    return best
+
+
+def motion(observations: np.ndarray, alive: np.ndarray) -> Dict[str, float]:
+    """The measures above from one policy's observations [T + 1, E, 5] and alive [T + 1, E]."""
+    live = alive > 0
+    upright = (observations[..., COS] > COS_BAND) & live
+    centred = np.abs(observations[..., X]) < CART_BAND
+    entries = upright[1:] & ~upright[:-1]
+    speed = np.abs(observations[..., THETA_DOT])[upright]
+    longest = [_longest_run(upright[:, e]) for e in range(upright.shape[1])]
+    steps = max(int(live.sum()), 1)
+    return {"upright": float(upright.sum() / steps),
+            "off_centre": float((upright & ~centred).sum() / steps),
+            "passes": float(entries.sum(axis=0).mean() + upright[0].mean()),
+            "longest": float(np.mean(longest)),
+            "speed_at_top": float(speed.mean()) if speed.size else float("nan")}
+
+
+def pattern(row: Dict[str, float]) -> str:
+    if row["longest"] >= HOLD:
+        return "balances" + (" off-centre" if row["off_centre"] > 0.5 * row["upright"] else "")
+    if row["longest"] >= BRIEF:
+        return "holds briefly"
+    if row["passes"] >= PASSES:
+        return "swings through"
+    return "stays below" if row["upright"] == 0 else "touches the top"
+
+
+def measure(path: str, episodes: int, sample: bool, seed: int) -> List[Dict]:
+    """Every policy of the file plays `episodes` episodes, all in one compiled rollout: the
+    policies' parameters are stacked and each maps its own block of the envs."""
+    import jax
+
+    from agpo_jax.demos import policies
+    from agpo_jax.play import rollout
+
+    header = policies.read_header(path)
+    count = len(header["sources"])
+    loaded = [policies.load_policy(path, i) for i in range(count)]
+    stacked = jax.tree.map(lambda *x: jax.numpy.stack(x), *[(p.params, p.obs_stats) for p in loaded])
+    act = policies.policy_act(header)
+
+    def policy(obs, key=None):
+        blocks = obs.reshape((count, episodes) + obs.shape[1:])
+        keys = None if key is None else jax.random.split(key, count)
+        acted = (jax.vmap(act)(stacked, blocks) if key is None
+                 else jax.vmap(act)(stacked, blocks, keys))
+        return acted.reshape((count * episodes,) + acted.shape[2:])
+
+    returns, observations, alive = rollout(header["env"], policy, count * episodes,
+                                           jax.random.PRNGKey(seed), sample=sample)
+    returns = np.asarray(returns).reshape(count, episodes)
+    observations = np.asarray(observations).reshape(
+        (observations.shape[0], count, episodes) + observations.shape[2:])
+    alive = np.asarray(alive).reshape(alive.shape[0], count, episodes)
+    rows = []
+    for index, info in enumerate(header["sources"]):
+        row = {"file": path, "policy": index + 1, "name": info.get("name", str(index + 1)),
+               "return": float(returns[index].mean()),
+               **motion(observations[:, index], alive[:, index])}
+        row["pattern"] = pattern(row)
+        rows.append(row)
+    return rows
+
+
+def labels(paths) -> Dict[str, str]:
+    """Short names for the files: each path below the folder they share (the file's name
+    alone when there is one file)."""
+    paths = list(dict.fromkeys(paths))
+    if len(paths) == 1:
+        return {paths[0]: os.path.basename(paths[0])}
+    shared = os.path.commonpath([os.path.abspath(p) for p in paths])
+    return {p: os.path.relpath(os.path.abspath(p), shared) for p in paths}
+
+
+def table(rows: List[Dict]) -> str:
+    lines = ["| file | policy | return | upright | off-centre | passes | longest | speed at top | pattern |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---|"]
+    names = labels(r["file"] for r in rows)
+    for r in rows:
+        lines.append(f"| {names[r['file']]} | {r['policy']} | {r['return']:.1f} | "
+                     f"{100 * r['upright']:.1f}% | {100 * r['off_centre']:.1f}% | "
+                     f"{r['passes']:.1f} | {r['longest']:.0f} | {r['speed_at_top']:.2f} | "
+                     f"{r['pattern']} |")
+    return "\n".join(lines)
+
+
+def summary(rows: List[Dict]) -> str:
+    """Per file: how many policies show each pattern."""
+    out, names = [], labels(r["file"] for r in rows)
+    for path in names:
+        mine = [r for r in rows if r["file"] == path]
+        counts: Dict[str, int] = {}
+        for r in mine:
+            counts[r["pattern"]] = counts.get(r["pattern"], 0) + 1
+        parts = ", ".join(f"{k} {v}" for k, v in sorted(counts.items()))
+        out.append(f"{names[path]}: {len(mine)} policies, return "
+                   f"{np.mean([r['return'] for r in mine]):.1f}; {parts}")
+    return "\n".join(out)
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("files", nargs="+", help="policy files (.npz)")
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--sample", action="store_true", help="drawn actions, as in training")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", default=None, metavar="FILE", help="write the rows here too")
+    args = parser.parse_args(argv)
+    from agpo_jax.demos import policies
+    for path in args.files:
+        if not os.path.exists(path):
+            parser.error(f"{path} does not exist")
+        env = policies.read_header(path)["env"]
+        if not env.startswith("cartpole"):
+            parser.error(f"{path} holds {env} policies; this reads cartpole motion only")
+    if args.episodes < 1:
+        parser.error("--episodes must be at least 1")
+    rows = [row for path in args.files
+            for row in measure(path, args.episodes, args.sample, args.seed)]
+    print(table(rows))
+    print(summary(rows))
+    if args.json:
+        import datetime
+        import platform
+
+        from provenance import commit, write_json
+        write_json(args.json, {
+            "date": datetime.date.today().isoformat(), "commit": commit(),
+            "device": f"CPU ({platform.machine()})",
+            "command": "python experiments/analysis/motion.py " + " ".join(
+                sys.argv[1:] if argv is None else argv),
+            "sample": args.sample, "episodes": args.episodes, "seed": args.seed, "rows": rows})
+
+
+if __name__ == "__main__":
+    main()
