@@ -138,6 +138,31 @@ def refit_due(config, update_index):
     return (update_index + 1) * steps // every > update_index * steps // every
 
 
+def demo_inputs(config, demo_pairs: np.ndarray, obs_size: int):
+    """(A_d's fit rows, their column weights or None, (obs, action) -> A_d's input), as
+    `demo_inputs` and `demo_action_weight` say: (s, a), or s alone."""
+    demo_pairs = jnp.asarray(demo_pairs, jnp.float32)
+    action_size = demo_pairs.shape[1] - obs_size
+    if config.agpo.demo_inputs == "state":
+        return demo_pairs[:, :obs_size], None, lambda obs, action: obs
+    weight = (None if config.agpo.demo_action_weight == 1.0 else
+              jnp.r_[jnp.ones(obs_size), jnp.full(action_size, config.agpo.demo_action_weight)])
+    return demo_pairs, weight, lambda obs, action: jnp.concatenate([obs, action], axis=-1)
+
+
+def insert_visited(config, key, buffer: replay.RingBuffer, next_obs: jax.Array) -> replay.RingBuffer:
+    """D_q after an update's next-states [N, obs] are offered: `buffer_insert` of them
+    replace the oldest rows (a ring), or each visited state is kept with equal chance (a
+    reservoir, as D_q holds what the policy has visited)."""
+    if config.agpo.quality_buffer == "ring":
+        return replay.insert_sample(key, buffer, next_obs, config.agpo.buffer_insert)
+    key_rows, key_slots = jax.random.split(key)
+    empty = replay.init(config.agpo.buffer_insert, next_obs.shape[-1])
+    offered = replay.insert_sample(key_rows, empty, next_obs, config.agpo.buffer_insert)
+    rows = offered.data[:min(next_obs.shape[0], config.agpo.buffer_insert)]
+    return replay.insert_reservoir(key_slots, buffer, rows)
+
+
 def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
     """AGPO's bonus, with A_d and A_q from `config.agpo.detector`.
 
@@ -145,17 +170,8 @@ def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
         demo_pairs: [N, obs + act] the demonstrations' (s, a) pairs.
     """
     detector = make_detector(config)
-    demo_pairs = jnp.asarray(demo_pairs, jnp.float32)
-    action_size = demo_pairs.shape[1] - obs_size
     calibrate = config.agpo.calibrate_scores
-    state_only = config.agpo.demo_inputs == "state"
-    if state_only:
-        demo_pairs = demo_pairs[:, :obs_size]
-    weight = (None if state_only or config.agpo.demo_action_weight == 1.0 else
-              jnp.r_[jnp.ones(obs_size), jnp.full(action_size, config.agpo.demo_action_weight)])
-
-    def demo_input(obs, action):
-        return obs if state_only else jnp.concatenate([obs, action], axis=-1)
+    demo_rows, weight, demo_input = demo_inputs(config, demo_pairs, obs_size)
 
     def fit_quality(key, buffer):
         return fit_standardized(detector, key, buffer.data, buffer.mask, calibrate)
@@ -163,20 +179,13 @@ def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
     def init(key):
         key_demo, key_quality = jax.random.split(key)
         buffer = replay.init(config.agpo.buffer_size, obs_size)
-        return AGPOState(demo_detector=fit_standardized(detector, key_demo, demo_pairs,
+        return AGPOState(demo_detector=fit_standardized(detector, key_demo, demo_rows,
                                                         calibrate=calibrate, column_weight=weight),
                          quality_detector=fit_quality(key_quality, replay.insert(buffer, buffer.data[:1])),
                          buffer=buffer, refits=jnp.zeros((), jnp.int32))
 
     def _insert(key, state, batch):
-        next_obs = flatten(batch).next_obs
-        if config.agpo.quality_buffer == "ring":
-            return replay.insert_sample(key, state.buffer, next_obs, config.agpo.buffer_insert)
-        key_rows, key_slots = jax.random.split(key)
-        empty = replay.init(config.agpo.buffer_insert, next_obs.shape[-1])
-        offered = replay.insert_sample(key_rows, empty, next_obs, config.agpo.buffer_insert)
-        rows = offered.data[:min(next_obs.shape[0], config.agpo.buffer_insert)]
-        return replay.insert_reservoir(key_slots, state.buffer, rows)
+        return insert_visited(config, key, state.buffer, flatten(batch).next_obs)
 
     def warmup(key, state, batch):
         key_insert, key_fit = jax.random.split(key)

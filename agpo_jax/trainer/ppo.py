@@ -129,20 +129,8 @@ def chunk_metrics(metrics: Dict[str, jax.Array]) -> Dict[str, jax.Array]:
     return metrics
 
 
-def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
-               policy_init: Optional[Callable] = None) -> Trainer:
-    """Builds the trainer.
-
-    Args:
-        config: static settings (shapes, counts); coefficients come in as HParams.
-        env: an unbatched agpo_jax Env (see `agpo_jax.envs`).
-        bonus: a Bonus; None for none.
-        policy_init: optional (key, policy_params, obs_stats) -> (policy_params, obs_stats),
-            run once at init (behaviour cloning for ppo_bc).
-    """
-    bonus = bonus or zero_bonus()
-    parts = make_parts(config, env, bonus)
-    num_envs, unroll = config.ppo.num_envs, config.ppo.unroll_length
+def make_update(config: TrainConfig, parts: Parts, bonus: Bonus) -> Callable:
+    """(state, hparams) -> (state, metrics): one update, Algorithm 1's loop body."""
 
     def update(state: TrainState, hparams: HParams):
         """Rollout, bonus update, normaliser update, then PPO's epochs x minibatches."""
@@ -168,6 +156,15 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
                               episode_return=episode_return, episode_rewarded=episode_rewarded)
         return state, metrics
 
+    return update
+
+
+def make_init(config: TrainConfig, env: Env, parts: Parts, bonus: Bonus,
+              policy_init: Optional[Callable]) -> Callable:
+    """(key, hparams) -> the first TrainState: networks, optional behaviour cloning, envs,
+    and the bonus fitted on one unroll of the initial policy."""
+    num_envs, unroll = config.ppo.num_envs, config.ppo.unroll_length
+
     def init(key: jax.Array, hparams: HParams) -> TrainState:
         key, key_policy, key_value, key_env, key_bonus, key_warmup, key_bc = jax.random.split(key, 7)
         params = {"policy": parts.policy_net.init(key_policy),
@@ -190,6 +187,13 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
                           key=key, update_step=jnp.zeros((), jnp.int32),
                           env_steps=jnp.asarray(num_envs * unroll, jnp.int32),
                           episode_return=episode_return, episode_rewarded=episode_rewarded)
+
+    return init
+
+
+def make_advance(config: TrainConfig, update: Callable) -> Callable:
+    """(state, hparams) -> (state, (metrics, snapshot)): one chunk of updates under the
+    non-finite guard, and the policy the chunk ended with."""
 
     def guarded_update(carry, hparams):
         """One update, unless this or an earlier one of the chunk went non-finite: from
@@ -214,6 +218,25 @@ def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
         key, key_eval = jax.random.split(state.key)
         snapshot = EvalSnapshot(state.params["policy"], state.obs_stats, key_eval)
         return state.replace(key=key), (metrics, snapshot)
+
+    return advance
+
+
+def make_train(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None,
+               policy_init: Optional[Callable] = None) -> Trainer:
+    """Builds the trainer.
+
+    Args:
+        config: static settings (shapes, counts); coefficients come in as HParams.
+        env: an unbatched agpo_jax Env (see `agpo_jax.envs`).
+        bonus: a Bonus; None for none.
+        policy_init: optional (key, policy_params, obs_stats) -> (policy_params, obs_stats),
+            run once at init (behaviour cloning for ppo_bc).
+    """
+    bonus = bonus or zero_bonus()
+    parts = make_parts(config, env, bonus)
+    init = make_init(config, env, parts, bonus, policy_init)
+    advance = make_advance(config, make_update(config, parts, bonus))
 
     def evaluate(snapshot: EvalSnapshot) -> Dict[str, jax.Array]:
         return parts.evaluate(snapshot.policy_params, snapshot.obs_stats, snapshot.key)
