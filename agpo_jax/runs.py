@@ -59,7 +59,8 @@ def prepare(options: RunOptions, config, fail, evals_saved: Optional[int] = None
 # the method reports them: what the rollouts earned, whether they found the reward, the
 # bonus and its two factors, exploration, and the guard.
 DIAGNOSTICS = ("train/env_reward", "train/rewarded_episode_share", "train/episode_return",
-               "train/entropy", "bonus/mean", "bonus/std", "agpo/quality_mean",
+               "train/entropy", "bonus/mean", "bonus/std", "bonus/on_rewarded_steps",
+               "bonus/off_rewarded_steps", "agpo/quality_mean",
                "agpo/demo_likeness_mean", "detector/refits", "guard/nonfinite_share")
 
 

@@ -301,3 +301,30 @@ def test_policy_init_scale_sets_the_last_layer_and_is_checked():
     assert 8 < spreads[1] / spreads[0] < 12  # a variance factor: weights scale by sqrt(100)
     with pytest.raises(ValueError, match="policy_init_scale"):
         small_config(policy_init_scale=0.0)
+
+
+def test_the_bonus_is_read_apart_on_rewarded_and_unrewarded_steps():
+    """chunk_metrics sums each update's bonus and step counts on the steps with an env
+    reward above 0 and on the others, then divides: a chunk mean per kind of step, NaN
+    where a chunk had none of that kind."""
+    from types import SimpleNamespace
+
+    import jax.numpy as jnp
+    import numpy as np
+
+    from agpo_jax.trainer.ppo import bonus_where_rewarded, chunk_metrics
+
+    updates = [SimpleNamespace(reward=jnp.array([[0.0, 1.0], [0.0, 0.5]]),
+                               bonus=jnp.array([[0.2, 0.1], [0.4, 0.3]])),
+               SimpleNamespace(reward=jnp.zeros((2, 2)), bonus=jnp.full((2, 2), 0.6))]
+    stacked = {k: jnp.stack([bonus_where_rewarded(u)[k] for u in updates])
+               for k in bonus_where_rewarded(updates[0])}
+    common = {"train/episodes": jnp.array([1.0, 1.0]), "train/episode_return_sum": jnp.ones(2),
+              "train/rewarded_episodes": jnp.zeros(2)}
+    out = chunk_metrics({**stacked, **common})
+    assert float(out["bonus/on_rewarded_steps"]) == pytest.approx(0.2)   # (0.1 + 0.3) / 2
+    assert float(out["bonus/off_rewarded_steps"]) == pytest.approx((0.2 + 0.4 + 4 * 0.6) / 6)
+    never = {k: jnp.stack([bonus_where_rewarded(updates[1])[k]] * 2) for k in stacked}
+    assert np.isnan(float(chunk_metrics({**never, **common})["bonus/on_rewarded_steps"]))
+    assert {k for k in out if k.startswith("bonus/")} == {"bonus/on_rewarded_steps",
+                                                            "bonus/off_rewarded_steps"}

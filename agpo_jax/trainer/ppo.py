@@ -113,19 +113,38 @@ def make_parts(config: TrainConfig, env: Env, bonus: Bonus) -> Parts:
                  evaluate=make_evaluate(config, eval_env, make_policy, length))
 
 
+def bonus_where_rewarded(data) -> Dict[str, jax.Array]:
+    """The bonus's sums and step counts over the rollout's steps with an env reward above 0
+    and the others. On a sparse task the two means say whether the bonus pays more for
+    staying in the reward region or for leaving it."""
+    rewarded = (data.reward > 0).astype(jnp.float32)
+    return {"bonus/rewarded_sum": (data.bonus * rewarded).sum(),
+            "bonus/rewarded_steps": rewarded.sum(),
+            "bonus/unrewarded_sum": (data.bonus * (1.0 - rewarded)).sum(),
+            "bonus/unrewarded_steps": (1.0 - rewarded).sum()}
+
+
+def _share(total: jax.Array, count: jax.Array) -> jax.Array:
+    return jnp.where(count > 0, total / jnp.maximum(count, 1.0), jnp.nan)
+
+
 def chunk_metrics(metrics: Dict[str, jax.Array]) -> Dict[str, jax.Array]:
     """A chunk's metrics from its updates' (leaves [updates_per_eval]): means, except the
     episode counts, which are summed into the chunk's episode return and rewarded share
-    (NaN where no episode ended in the chunk)."""
+    (NaN where no episode ended in the chunk), and the bonus's sums where the env reward
+    was and was not above 0, summed into its mean on each (NaN where there were none)."""
     episodes = metrics["train/episodes"].sum()
     returns = metrics.pop("train/episode_return_sum").sum()
     rewarded = metrics.pop("train/rewarded_episodes").sum()
+    split = {k: metrics.pop(f"bonus/{k}").sum() for k in
+             ("rewarded_sum", "rewarded_steps", "unrewarded_sum", "unrewarded_steps")}
     metrics = {k: v.mean() for k, v in metrics.items()}
+    metrics["bonus/on_rewarded_steps"] = _share(split["rewarded_sum"], split["rewarded_steps"])
+    metrics["bonus/off_rewarded_steps"] = _share(split["unrewarded_sum"], split["unrewarded_steps"])
     metrics["train/episodes"] = episodes
-    some = jnp.maximum(episodes, 1.0)
-    metrics["train/episode_return"] = jnp.where(episodes > 0, returns / some, jnp.nan)
+    metrics["train/episode_return"] = _share(returns, episodes)
     # On a sparse task: whether exploration finds the reward at all.
-    metrics["train/rewarded_episode_share"] = jnp.where(episodes > 0, rewarded / some, jnp.nan)
+    metrics["train/rewarded_episode_share"] = _share(rewarded, episodes)
     return metrics
 
 
@@ -148,7 +167,7 @@ def make_update(config: TrainConfig, parts: Parts, bonus: Bonus) -> Callable:
         metrics.update(rollout_metrics)
         metrics.update(bonus_metrics)
         metrics.update({"bonus/mean": data.bonus.mean(), "bonus/std": data.bonus.std(),
-                        "train/env_reward": data.reward.mean()})
+                        "train/env_reward": data.reward.mean(), **bonus_where_rewarded(data)})
         state = state.replace(params=params, opt_state=opt_state, obs_stats=obs_stats,
                               env_state=env_state, bonus_state=bonus_state, key=key,
                               update_step=state.update_step + 1,
