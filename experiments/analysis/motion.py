@@ -84,6 +84,7 @@ def measure(path: str, episodes: int, sample: bool, seed: int) -> List[Dict]:
     """Every policy of the file plays `episodes` episodes, all in one compiled rollout: the
     policies' parameters are stacked and each maps its own block of the envs."""
     import jax
+    import jax.numpy as jnp
 
     from agpo_jax.demos import policies
     from agpo_jax.play import rollout
@@ -91,14 +92,13 @@ def measure(path: str, episodes: int, sample: bool, seed: int) -> List[Dict]:
     header = policies.read_header(path)
     count = len(header["sources"])
     loaded = [policies.load_policy(path, i) for i in range(count)]
-    stacked = jax.tree.map(lambda *x: jax.numpy.stack(x), *[(p.params, p.obs_stats) for p in loaded])
-    act = policies.policy_act(header)
+    stacked = jax.tree.map(lambda *x: jnp.stack(x), *[(p.params, p.obs_stats) for p in loaded])
+    act = jax.vmap(policies.policy_act(header))
 
     def policy(obs, key=None):
         blocks = obs.reshape((count, episodes) + obs.shape[1:])
-        keys = None if key is None else jax.random.split(key, count)
-        acted = (jax.vmap(act)(stacked, blocks) if key is None
-                 else jax.vmap(act)(stacked, blocks, keys))
+        acted = (act(stacked, blocks) if key is None
+                 else act(stacked, blocks, jax.random.split(key, count)))
         return acted.reshape((count * episodes,) + acted.shape[2:])
 
     returns, observations, alive = rollout(header["env"], policy, count * episodes,
