@@ -129,13 +129,20 @@ def check_batch(eval_batch: int, num_evals: int) -> None:
         raise ValueError(f"eval batch {eval_batch}: give a divisor of num_evals ({num_evals})")
 
 
+def _strongly_typed(init: Callable) -> Callable:
+    """`init` with every leaf's weak type dropped (env resets leave a few). A restored
+    state's arrays carry none, so without this a resumed run would lower another program
+    than the run it continues, and JAX's persistent compilation cache could not serve it."""
+    return lambda *args: jax.tree.map(lambda x: x.astype(x.dtype), init(*args))
+
+
 def start(trainer, keys, hparams, *, num_evals: int, eval_batch: int = 1, in_axes=(0, None),
           checkpointer: Optional[Checkpointer] = None, resume: bool = True, extras: Any = None,
           place: Callable = lambda state: state, report=None) -> Program:
     """Initialises (or restores, with `resume` and a checkpoint there) the vmapped state
     over `keys`, and compiles the call of `eval_batch` chunks."""
     check_batch(eval_batch, num_evals)
-    init = jax.vmap(trainer.init, in_axes=in_axes)
+    init = _strongly_typed(jax.vmap(trainer.init, in_axes=in_axes))
     chunks = jax.vmap(functools.partial(trainer.step, batch=eval_batch), in_axes=in_axes)
     t0 = time.time()
     restoring = resume and checkpointer is not None and checkpointer.latest() is not None

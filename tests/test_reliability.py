@@ -243,6 +243,27 @@ def test_resume_restores_every_part_of_the_state(method, tmp_path):
     assert len(moved) > len(b) // 2, (len(moved), len(b))
 
 
+def test_a_resumed_run_lowers_the_program_of_the_run_it_continues(tmp_path):
+    """Same shapes, dtypes and weak types before the compile, fresh or restored: the key
+    under which JAX's persistent compilation cache finds a run's program again."""
+    from agpo_jax import loop, methods
+    config = TrainConfig(env="maze", method="agpo", num_envs=8, batch_size=8, num_minibatches=2,
+                         unroll_length=5, update_epochs=1, num_evals=2, num_eval_envs=2,
+                         total_steps=160, n_trees=5, buffer_size=64, buffer_insert=16,
+                         policy_hidden=(8,), value_hidden=(8,))
+    trainer, hparams = methods.build(config), config.hparams()
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    saver = loop.Checkpointer(str(tmp_path / "checkpoints"))
+    abstract = lambda state: jax.tree.map(
+        lambda x: (x.shape, x.dtype, x.weak_type), jax.eval_shape(lambda s: s, state))
+    fresh = loop.start(trainer, keys, hparams, num_evals=2, checkpointer=saver)
+    before = abstract(fresh.state)
+    loop.run(fresh, checkpointer=saver, stop_after=1)
+    restored = loop.start(trainer, keys, hparams, num_evals=2, checkpointer=saver)
+    assert restored.done == 1
+    assert abstract(restored.state) == before
+
+
 def _wait_for_checkpoint(proc, folder, timeout=240):
     start = time.time()
     while time.time() - start < timeout:
