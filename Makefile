@@ -23,13 +23,14 @@ train: $(STAMP)
 
 # Tests run in TEST_WORKERS processes (pytest-xdist): most of the suite's time is XLA
 # compiles, which use one core each, so 2 workers on CI's 2 cores nearly halve it.
-# They share one compilation cache (tests/conftest.py). TEST_WORKERS=0 runs it in one process.
+# They share one compilation cache (tests/conftest.py), take the longest tests first and
+# steal work from each other at the end. TEST_WORKERS=0 runs it in one process.
 # On a CPU the suite compiles at XLA's optimisation level 0, which halves it;
 # AGPO_TEST_XLA_OPT=default compiles everything at the default.
 TEST_WORKERS ?= 2
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -q -n $(TEST_WORKERS) --dist worksteal $(PYTEST_ARGS)
 
 test-gpu: $(STAMP)
 	$(BIN)/python -m pytest -q -m gpu

@@ -66,6 +66,9 @@ def pytest_sessionfinish(session, exitstatus):
 
 
 def pytest_collection_modifyitems(config, items):
+    # The longest tests (marked `slow`) go first: with `make test`'s work-stealing workers
+    # the run then ends on short tests, and no worker waits alone on a long one at the end.
+    items.sort(key=lambda item: "slow" not in item.keywords)
     if _has_gpu():
         return
     skip_gpu = pytest.mark.skip(reason="needs a GPU (run on the device machine)")

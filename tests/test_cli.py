@@ -36,6 +36,7 @@ PROBE = ["--env", "probe_target", "--method", "ppo", "--num-envs", "16", "--batc
          "--policy-hidden", "8", "--value-hidden", "8", "--quiet", "--no-plot"]
 
 
+@pytest.mark.slow
 def test_eval_batch_gives_the_rows_of_one_eval_per_chunk_and_resumes(tmp_path):
     """On a probe whose eval return moves with the policy and the key."""
     one, two, parts = (str(tmp_path / name) for name in ("one", "two", "parts"))
@@ -122,6 +123,7 @@ def test_set_assignments_parse_like_the_flags():
         parse_assignments(["num_envs"])
 
 
+@pytest.mark.slow
 def test_play_evaluates_a_run_and_draws_the_maze(tmp_path, capsys):
     from agpo_jax import play
     out = str(tmp_path / "run")

@@ -183,6 +183,7 @@ def test_spearman_matches_scipy():
     assert abs(bonus_analysis.spearman(a, b) - spearmanr(a, b).statistic) < 1e-12
 
 
+@pytest.mark.slow
 def test_fig5_beta_sweep_and_demo_mix_cells(tmp_path):
     import fig5
     results = tmp_path / "fig5"
@@ -420,6 +421,7 @@ def test_brax_reference_passes_brax_arguments_it_takes(monkeypatch, tmp_path):
             brax_reference.main(bad + ["--out", str(out)])
 
 
+@pytest.mark.slow
 def test_fig5_memory_reports_the_cell_program_without_training(tmp_path, capsys):
     """`--memory` compiles a cell's chunk program and reports its bytes; the trainer computes
     V over a rollout one unroll at a time, so XLA's temporaries stay below the activations

@@ -30,6 +30,7 @@ def test_average_path_length_matches_closed_form():
     assert float(iforest.average_path_length(2)) == 1.0
 
 
+@pytest.mark.slow
 def test_auc_matches_sklearn(datasets):
     fit_many = jax.jit(jax.vmap(lambda k, x: iforest.fit(k, x, n_trees=100), in_axes=(0, None)))
     score_many = jax.jit(jax.vmap(iforest.score, in_axes=(0, None)))
@@ -72,6 +73,7 @@ def test_stopping_nodes_count_like_reference():
     np.testing.assert_allclose(np.asarray(iforest.mean_path_length(p, x[-1:])), 1.0)
 
 
+@pytest.mark.slow
 def test_masked_fit_matches_fit_on_valid_rows():
     rng = np.random.default_rng(0)
     valid_rows = rng.normal(size=(150, 4)).astype(np.float32)

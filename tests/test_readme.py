@@ -3,6 +3,8 @@
 import os
 import re
 
+import pytest
+
 
 def test_readme_detector_example_runs():
     with open(os.path.join(os.path.dirname(__file__), "..", "README.md")) as f:
@@ -19,6 +21,7 @@ def test_readme_opens_with_the_two_commands():
     assert "make train" in head and "make test" in head
 
 
+@pytest.mark.slow
 def test_readme_python_example_runs(tmp_path, monkeypatch, capsys):
     import numpy as np
     with open(os.path.join(os.path.dirname(__file__), "..", "README.md")) as f:

@@ -278,6 +278,7 @@ def _wait_for_checkpoint(proc, folder, timeout=240):
 SIGNAL_RUN = PROBE + ["--num-evals", "40", "--steps", "81920", "--checkpoint-every", "1"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGINT])
 def test_a_signalled_run_resumes_bit_identical(signum, tmp_path):
     whole, parts = str(tmp_path / "whole"), str(tmp_path / "parts")

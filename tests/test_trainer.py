@@ -50,6 +50,7 @@ def test_policy_learns_target_action_probe():
     assert float(metrics["eval/episode_return"][-1]) > -0.02
 
 
+@pytest.mark.slow
 def test_ppo_learns_open_maze():
     config = TrainConfig(**{**preset("maze_open"), "env": "maze_open", "method": "ppo"})
     trainer = make_train(config, envs.make("maze_open"))
