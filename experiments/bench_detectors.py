@@ -1,4 +1,4 @@
-"""Fit and score time of our detectors against scikit-learn (issue 2).
+"""Fit and score time of our detectors against scikit-learn.
 
 N rows of F features (Gaussian data), 100 trees, psi = 256. Our timings are for
 the jitted functions after a warm-up call on the same shapes; scikit-learn runs

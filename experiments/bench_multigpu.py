@@ -1,4 +1,4 @@
-"""Multi-GPU scaling of bench_train's agpo-iforest configuration (issue 9), or of its ppo.
+"""Multi-GPU scaling of bench_train's agpo-iforest configuration, or of its ppo.
 
 For each device count N (1, 2, 4, ... up to the local devices) and each layout:
   env    the env batch sharded: N x num_envs envs in one seed, each device steps num_envs;

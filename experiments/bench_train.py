@@ -1,4 +1,4 @@
-"""One benchmark for the whole trainer (issue 7), also the PPO-vs-Brax timing (issue 3).
+"""One benchmark for the whole trainer, also the PPO-vs-Brax timing.
 
 Rows, each in its own subprocess so that its peak GPU memory is its own:
   raw        vmapped env.step with random actions at the trainer's env count (the ceiling)

@@ -1,4 +1,4 @@
-"""Brax's own PPO on our task presets: its learning curve, one seed after another (issue 3).
+"""Brax's own PPO on our task presets: its learning curve, one seed after another.
 
 The reference in ../shared/DEVICE.md is one run of `brax.training.agents.ppo.train` on
 halfcheetah (738 at 4.3M steps, 3773 at 8.5M, 4788 at 12.8M, 5230 at 17.0M). This script

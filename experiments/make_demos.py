@@ -1,4 +1,4 @@
-"""Makes a task's imperfect demonstrators and its demo pool (issue 5). Runs on the GPU.
+"""Makes a task's imperfect demonstrators and its demo pool. Runs on the GPU.
 
 For one dense task it:
   1. trains PPO with the task's preset, `--seeds` seeds vmapped in one program, and keeps

@@ -77,7 +77,8 @@ def difference(a: np.ndarray, b: np.ndarray):
 
 
 def comparisons(cells: Dict[str, dict]):
-    """(left, right, measure, difference, standard error) for the issue's comparisons."""
+    """(left, right, measure, difference, standard error) for the comparisons the targets
+    name: each AGPO detector against each contender, and RND against PPO."""
     pairs = [(a, c) for a in AGPO for c in CONTENDERS if a in cells and c in cells]
     if "rnd" in cells and "ppo" in cells:
         pairs.append(("rnd", "ppo"))
