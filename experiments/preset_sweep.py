@@ -65,6 +65,10 @@ FAMILY = {"cartpole_swingup": DMC, "finger_spin": DMC, "hopper": LOCOMOTION,
           "halfcheetah": LOCOMOTION}
 DENSE_OF = {"cartpole_swingup_sparse": "cartpole_swingup", "halfcheetah_sparse": "halfcheetah",
             "walker2d_sparse": "walker2d"}
+# Fig. 5 folders whose PPO cells may have run a sparse task at its dense task's choice (the
+# AGPO ablations' contenders). A sparse task's row comes from the sweep's folder of that
+# choice, else from the first of these whose cell trained with the same PPO settings.
+PPO_CELLS = (os.path.join(ROOT, "experiments", "results", "contenders_u4"),)
 
 
 def record_path(task: str, candidate: str, sweep: str = SWEEP) -> str:
@@ -210,7 +214,7 @@ def markdown(entries: dict) -> str:
              "default are not all recorded keeps the choice made here.", "",
              report(ARCHIVE), ""] + [f"- {line}" for line in readings(ARCHIVE)] + [
              "", "## Shipped", "",
-             "| task | shipped candidate | chosen from | steps/update | final return (5 seeds) |",
+             "| task | shipped candidate | cells in | steps/update | final return (5 seeds) |",
              "|---|---|---|---:|---:|"]
     for task, e in entries.items():
         lines.append(f"| {task} | {e['candidate']} | {e['sweep']} | {e['steps_per_update']:,} | "
@@ -229,8 +233,9 @@ def sweep_of(task: str) -> str:
 
 
 def chosen_records() -> dict:
-    """{task: (candidate, record, sweep)} of the chosen candidate of every task with recorded
-    cells; a sparse task's own cell at its dense task's choice, where recorded."""
+    """{task: (candidate, record, folder)} of the chosen candidate of every task with
+    recorded cells (folder: the sweep it was chosen from); a sparse task's own PPO cell at
+    its dense task's choice, where recorded (folder: where that cell was found)."""
     out = {}
     for task in FAMILY:
         sweep = sweep_of(task)
@@ -241,12 +246,27 @@ def chosen_records() -> dict:
     for sparse, dense in DENSE_OF.items():
         if dense not in out:
             continue
-        candidate, _, sweep = out[dense]
-        path = record_path(sparse, candidate, sweep)
-        if os.path.exists(path):
-            with open(path) as f:
-                out[sparse] = (candidate, json.load(f), sweep)
+        candidate, chosen, sweep = out[dense]
+        for folder, origin in [(os.path.join(sweep, candidate), sweep)] + [(f, f) for f in PPO_CELLS]:
+            path = os.path.join(folder, f"{sparse}__ppo.json")
+            if os.path.exists(path):
+                with open(path) as f:
+                    rec = json.load(f)
+                if same_ppo(rec["config"], chosen["config"]):
+                    out[sparse] = (candidate, rec, origin)
+                    break
     return out
+
+
+def same_ppo(a: dict, b: dict) -> bool:
+    """Whether two records' flat configs train PPO alike: every setting but the task and
+    the bonuses' own (AGPO, POfD, RND, BC and demo fields, which PPO's cell ignores)."""
+    import dataclasses
+
+    from agpo_jax.config import GROUPS
+    own = {f.name for name, group in GROUPS.items() if name != "ppo"
+           for f in dataclasses.fields(group)} | {"env", "bonus_scale"}
+    return {k: v for k, v in a.items() if k not in own} == {k: v for k, v in b.items() if k not in own}
 
 
 def write(results_dir: str) -> list:

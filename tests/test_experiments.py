@@ -490,6 +490,16 @@ def test_shipped_presets_are_the_sweeps_recorded_choices():
             assert (list(value) if isinstance(value, tuple) else value) == recorded, (task, key)
 
 
+def test_a_sparse_tasks_ppo_cell_counts_only_at_its_dense_tasks_ppo_settings():
+    import preset_sweep
+    from agpo_jax.config import TrainConfig
+    base = dict(TrainConfig(env="cartpole_swingup", method="ppo").flat(), env="cartpole_swingup")
+    assert preset_sweep.same_ppo(dict(base, env="cartpole_swingup_sparse", keep_warmup_rows=False,
+                                      bonus_scale=0.5), base)
+    assert not preset_sweep.same_ppo(dict(base, learning_rate=1e-4), base)
+    assert not preset_sweep.same_ppo(dict(base, total_steps=1), base)
+
+
 def test_sweep_candidates_run_the_same_settings_whichever_is_shipped():
     import preset_sweep
     from agpo_jax.presets import preset, source_preset
