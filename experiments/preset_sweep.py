@@ -247,25 +247,25 @@ def chosen_records() -> dict:
         if dense not in out:
             continue
         candidate, chosen, sweep = out[dense]
-        for folder, origin in [(os.path.join(sweep, candidate), sweep)] + [(f, f) for f in PPO_CELLS]:
-            path = os.path.join(folder, f"{sparse}__ppo.json")
-            if os.path.exists(path):
-                with open(path) as f:
-                    rec = json.load(f)
-                if same_ppo(rec["config"], chosen["config"]):
-                    out[sparse] = (candidate, rec, origin)
-                    break
+        places = [(record_path(sparse, candidate, sweep), sweep)] + [
+            (os.path.join(folder, f"{sparse}__ppo.json"), folder) for folder in PPO_CELLS]
+        for path, origin in places:
+            if not os.path.exists(path):
+                continue
+            with open(path) as f:
+                rec = json.load(f)
+            if same_ppo(rec["config"], chosen["config"]):
+                out[sparse] = (candidate, rec, origin)
+                break
     return out
 
 
 def same_ppo(a: dict, b: dict) -> bool:
     """Whether two records' flat configs train PPO alike: every setting but the task and
     the bonuses' own (AGPO, POfD, RND, BC and demo fields, which PPO's cell ignores)."""
-    import dataclasses
-
-    from agpo_jax.config import GROUPS
-    own = {f.name for name, group in GROUPS.items() if name != "ppo"
-           for f in dataclasses.fields(group)} | {"env", "bonus_scale"}
+    from agpo_jax.config import FIELDS
+    own = {name for name, (group, _) in FIELDS.items() if group not in (None, "ppo")}
+    own |= {"env", "bonus_scale"}
     return {k: v for k, v in a.items() if k not in own} == {k: v for k, v in b.items() if k not in own}
 
 

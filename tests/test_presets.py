@@ -7,6 +7,8 @@ its dense task's (the same shapes, another reward) is checked through the dense 
 """
 
 import functools
+import os
+import sys
 
 import jax
 import pytest
@@ -15,13 +17,15 @@ from agpo_jax import methods
 from agpo_jax.config import METHOD_DEFAULTS, TrainConfig
 from agpo_jax.presets import PRESETS
 
-SHARED = {"cartpole_swingup_sparse": "cartpole_swingup", "halfcheetah_sparse": "halfcheetah",
-          "walker2d_sparse": "walker2d"}
-TRACED_TASKS = [t for t in PRESETS if t not in SHARED]
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                                "experiments"))
+from preset_sweep import DENSE_OF  # noqa: E402
+
+TRACED_TASKS = [t for t in PRESETS if t not in DENSE_OF]
 
 
 def test_each_sparse_preset_is_its_dense_tasks():
-    for sparse, dense in SHARED.items():
+    for sparse, dense in DENSE_OF.items():
         assert PRESETS[sparse] == PRESETS[dense], sparse
 
 
