@@ -93,6 +93,20 @@ PRESETS["cartpole_swingup_sparse"] = dict(PRESETS["cartpole_swingup"])
 # candidates at the resampled entropy: 650 +- 93 against 462 +- 32 for Playground's settings
 # (experiments/results/presets.md); short of the 800 target.
 PRESETS["finger_spin"] = dict(SOURCES["finger_spin"], batch_size=256, num_minibatches=8)
+# PureJaxRL's PPO for MuJoCo (purejaxrl/ppo_continuous_action.py, whose config trains
+# hopper): 2048 envs x 10 steps per update (20,480 env steps: 961 updates in the 20M budget),
+# 4 epochs of 32 minibatches, lr 3e-4, discount 0.99, GAE lambda 0.95, clip 0.2, no entropy
+# bonus, gradient-norm clip 0.5, Adam eps 1e-5, 256 x 256 networks with a small last policy
+# layer; with our loss (GAE once per batch with the rollout's values).
+PUREJAXRL = dict(unroll_length=10, batch_size=64, num_minibatches=32, update_epochs=4,
+                 learning_rate=3e-4, discounting=0.99, clip_epsilon=0.2, entropy_cost=0.0,
+                 max_grad_norm=0.5, policy_hidden=(256, 256), value_hidden=(256, 256),
+                 policy_init_scale=0.01, advantage_estimator="gae", gae_per_minibatch=False,
+                 adam_eps=1e-5)
+# Hopper at PureJaxRL's settings, chosen by the same rule from three candidates: 2,774 +- 783
+# against 571 +- 64 for the halfcheetah-derived source settings and 499 +- 128 for those
+# with 8x more updates (experiments/results/presets.md).
+PRESETS["hopper"] = dict(SOURCES["hopper"], **PUREJAXRL)
 
 
 def preset(env: str) -> Dict[str, Any]:

@@ -139,6 +139,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     cell = program.meta.get("cell", dict(rows=[], diagnostics=[], compile_s=0.0, calls=0))
     cell["calls"] += 1
     cell["compile_s"] += program.compile_s
+    cell.setdefault("devices", []).append(device_kind())  # a resumed cell may change cards
     if program.done:
         print(f"resumed {progress_dir} at eval {program.done} of {config.num_evals}; envs reset")
 
@@ -171,9 +172,13 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     return record
 
 
+def device_kind() -> str:
+    import jax
+    return str(jax.devices()[0].device_kind)
+
+
 def cell_record(task, method, seeds, betas, config, cell, ran, batch) -> dict:
     """A finished cell's JSON record: its curves, diagnostics, cost and provenance."""
-    import jax
     import numpy as np
 
     from agpo_jax.runs import DIAGNOSTICS
@@ -191,7 +196,8 @@ def cell_record(task, method, seeds, betas, config, cell, ran, batch) -> dict:
         "compile_s": cell["compile_s"], "train_s": ran.train_s,  # train_s holds the evals
         "eval_batch": batch, "device_calls": cell["calls"],
         "gpu_minutes": (cell["compile_s"] + ran.train_s) / 60.0,
-        "device": str(jax.devices()[0].device_kind),
+        "device": " + ".join(dict.fromkeys(cell.get("devices") or [device_kind()])),
+        "devices": cell.get("devices"),  # each call's card
         "date": datetime.date.today().isoformat(),
         "command": "python experiments/fig5.py " + " ".join(sys.argv[1:]),
         "commit": commit(),

@@ -29,6 +29,8 @@ import subprocess
 import sys
 import time
 
+from agpo_jax.presets import PUREJAXRL
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SWEEP = os.path.join(ROOT, "experiments", "results", "presets", "sweep")
 # The cells run while the entropy bonus was estimated at the stored action (the default
@@ -51,14 +53,8 @@ LOCOMOTION = {
     "brax": {},
     # The same with 8x more updates (40,960 steps/update).
     "u1": dict(batch_size=64, num_minibatches=32),
-    # PureJaxRL's ppo_continuous_action.py (hopper): 2048 envs x 10 steps per update,
-    # 4 epochs of 32 minibatches, lr 3e-4, gamma 0.99, clip 0.2, no entropy bonus,
-    # grad-norm clip 0.5, 256 x 256 networks; with our loss (GAE once per batch).
-    "purejaxrl": dict(unroll_length=10, batch_size=64, num_minibatches=32, update_epochs=4,
-                      learning_rate=3e-4, discounting=0.99, clip_epsilon=0.2, entropy_cost=0.0,
-                      max_grad_norm=0.5, policy_hidden=(256, 256), value_hidden=(256, 256),
-                      policy_init_scale=0.01, advantage_estimator="gae",
-                      gae_per_minibatch=False, adam_eps=1e-5),
+    # PureJaxRL's ppo_continuous_action.py (hopper), with our loss: agpo_jax.presets.PUREJAXRL.
+    "purejaxrl": PUREJAXRL,
 }
 FAMILY = {"cartpole_swingup": DMC, "finger_spin": DMC, "hopper": LOCOMOTION,
           "walker2d": LOCOMOTION, "swimmer": LOCOMOTION, "reacher": LOCOMOTION,

@@ -271,6 +271,8 @@ def test_fig5_cell_resumes_across_calls(tmp_path):
     assert not (tmp_path / "fig5" / "maze__ppo.json").exists()
     record = fig5.main(argv)
     assert record["device_calls"] == 2 and len(record["steps"]) == 3
+    # each call's card is kept, so a cell resumed on another card says so
+    assert record["devices"] == [fig5.device_kind()] * 2 and record["device"] == fig5.device_kind()
     assert record["steps"] == sorted(set(record["steps"]))
     assert not (tmp_path / "cell").exists()  # the finished cell leaves no progress behind
 
