@@ -709,3 +709,48 @@ def test_motion_tells_balancing_from_swinging_through(tmp_path, capsys):
     assert "holds maze policies; this reads cartpole motion only" in capsys.readouterr().err
     assert motion.labels(["a/x/p.npz", "a/y/p.npz"]) == {"a/x/p.npz": "x/p.npz", "a/y/p.npz": "y/p.npz"}
     assert motion.labels(["a/x/p.npz"]) == {"a/x/p.npz": "p.npz"}
+
+
+def test_demo_likeness_splits_steps_by_the_sparse_reward(capsys):
+    """demo_likeness.py on made-up steps and demos, and A_d fitted from an AGPO record's
+    config (the maze's, which fits in a second)."""
+    sys.path.insert(0, os.path.join(ROOT, "experiments", "analysis"))
+    import numpy as np
+    import demo_likeness
+    from agpo_jax.config import TrainConfig
+    from agpo_jax.demos import Demos
+
+    obs = np.zeros((4, 5))
+    obs[:, 1] = [1.0, 1.0, 0.0, 1.0]    # cos θ: upright, upright, horizontal, upright
+    obs[:, 0] = [0.0, 0.1, 0.0, 0.5]    # cart x: the last is off the centre
+    assert demo_likeness.in_reward_region(obs).tolist() == [True, True, False, False]
+    row = demo_likeness.split(np.array([0.9, 0.7, 0.2, 0.4]), demo_likeness.in_reward_region(obs),
+                              np.array([True, True, True, False]))
+    assert row["steps"] == 3 and row["rewarded"] == 2 / 3
+    assert row["on_reward"] == 0.8 and row["off_reward"] == 0.2
+
+    # two trajectories of two pairs: a pair counts by its successor in the same trajectory
+    demos = Demos(obs=obs, action=np.zeros((4, 1)), trajectory=np.array([0, 0, 1, 1]),
+                  source=np.zeros(4, int), returns=np.zeros(2), header={})
+    row = demo_likeness.demo_rows(demos, lambda o, a: np.array([0.1, 0.3, 0.5, 0.7]))
+    assert row["steps"] == 2 and row["rewarded"] == 0.5  # pair 0 -> upright; pair 2 -> off-centre
+    assert row["on_reward"] == 0.1 and row["off_reward"] == 0.5
+
+    record = dict(method="agpo-iforest", config=TrainConfig(env="maze", method="agpo").flat())
+    config, demos, likeness = demo_likeness.demo_detector(record)
+    scores = likeness(demos.obs, demos.action)
+    far = likeness(demos.obs + 50.0, demos.action + 50.0)
+    assert scores.shape == (demos.num_pairs,) and ((0 <= scores) & (scores <= 1)).all()
+    assert scores.mean() > far.mean() + 0.1  # the demos' own pairs are the demo-like ones
+
+
+def test_demo_likeness_takes_only_an_agpo_cartpole_record(tmp_path, capsys):
+    sys.path.insert(0, os.path.join(ROOT, "experiments", "analysis"))
+    import demo_likeness
+    for method, env, message in (("ppo", "cartpole_swingup_sparse", "give an AGPO cell's record"),
+                                 ("agpo-iforest", "maze", "this reads cartpole only")):
+        path = tmp_path / f"{method}.json"
+        path.write_text(json.dumps(dict(method=method, config=dict(env=env))))
+        with pytest.raises(SystemExit):
+            demo_likeness.main([str(path)])
+        assert message in capsys.readouterr().err

@@ -80,9 +80,11 @@ def pattern(row: Dict[str, float]) -> str:
     return "stays below" if row["upright"] == 0 else "touches the top"
 
 
-def measure(path: str, episodes: int, sample: bool, seed: int) -> List[Dict]:
+def play(path: str, episodes: int, sample: bool, seed: int):
     """Every policy of the file plays `episodes` episodes, all in one compiled rollout: the
-    policies' parameters are stacked and each maps its own block of the envs."""
+    policies' parameters are stacked and each maps its own block of the envs. Returns the
+    header, returns [P, E], observations [T + 1, P, E, obs], alive [T + 1, P, E] and, for
+    mean actions, the action at each observation [T + 1, P, E, act] (None with `sample`)."""
     import jax
     import jax.numpy as jnp
 
@@ -103,10 +105,15 @@ def measure(path: str, episodes: int, sample: bool, seed: int) -> List[Dict]:
 
     returns, observations, alive = rollout(header["env"], policy, count * episodes,
                                            jax.random.PRNGKey(seed), sample=sample)
-    returns = np.asarray(returns).reshape(count, episodes)
-    observations = np.asarray(observations).reshape(
-        (observations.shape[0], count, episodes) + observations.shape[2:])
-    alive = np.asarray(alive).reshape(alive.shape[0], count, episodes)
+    actions = None if sample else np.asarray(jax.jit(jax.vmap(policy))(observations))
+    per_policy = lambda x: np.asarray(x).reshape((x.shape[0], count, episodes) + x.shape[2:])
+    return (header, np.asarray(returns).reshape(count, episodes), per_policy(observations),
+            per_policy(alive), None if actions is None else per_policy(actions))
+
+
+def measure(path: str, episodes: int, sample: bool, seed: int) -> List[Dict]:
+    """One row of the measures above per policy of the file."""
+    header, returns, observations, alive, _ = play(path, episodes, sample, seed)
     rows = []
     for index, info in enumerate(header["sources"]):
         row = {"file": path, "policy": index + 1, "name": info.get("name", str(index + 1)),
