@@ -60,8 +60,10 @@ def prepare(options: RunOptions, config, fail, evals_saved: Optional[int] = None
 # bonus and its two factors, exploration, and the guard.
 DIAGNOSTICS = ("train/env_reward", "train/rewarded_episode_share", "train/episode_return",
                "train/entropy", "bonus/mean", "bonus/std", "bonus/on_rewarded_steps",
-               "bonus/off_rewarded_steps", "agpo/quality_mean",
-               "agpo/demo_likeness_mean", "detector/refits", "guard/nonfinite_share")
+               "bonus/off_rewarded_steps", "agpo/quality_mean", "agpo/demo_likeness_mean",
+               "agpo/quality/on_rewarded_steps", "agpo/quality/off_rewarded_steps",
+               "agpo/demo_likeness/on_rewarded_steps", "agpo/demo_likeness/off_rewarded_steps",
+               "detector/refits", "guard/nonfinite_share")
 
 
 class RunLog:

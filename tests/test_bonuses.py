@@ -49,6 +49,28 @@ def test_agpo_shapes_ranges_and_demo_preference(demos, detector):
     assert auc > 0.75, auc
 
 
+def test_agpo_reads_its_factors_apart_on_rewarded_rows(demos):
+    """With the env reward in the batch, AGPO's update sums A_q and 1 - A_d over its sampled
+    rows with a reward above 0 and the others; the two parts make up the factors' means."""
+    from agpo_jax.bonuses.agpo import DIAGNOSTIC_ROWS
+    config = TrainConfig(n_trees=10, buffer_size=512, buffer_insert=64)
+    bonus = make_agpo_bonus(config, demos.pairs(), OBS)
+    state = bonus.warmup(jax.random.PRNGKey(1), bonus.init(jax.random.PRNGKey(0)),
+                         random_batch(jax.random.PRNGKey(2)))
+    batch = random_batch(jax.random.PRNGKey(3))
+    # the reward is paid where the next state's first coordinate is above 0.5
+    rewarded = batch._replace(reward=(batch.next_obs[..., 0] > 0.5).astype(jnp.float32))
+    _, metrics = bonus.update(jax.random.PRNGKey(4), state, rewarded, jnp.asarray(0), config.hparams())
+    for name in ("quality", "demo_likeness"):
+        on, off = metrics[f"agpo/{name}/rewarded_sum"], metrics[f"agpo/{name}/unrewarded_sum"]
+        steps = metrics[f"agpo/{name}/rewarded_steps"] + metrics[f"agpo/{name}/unrewarded_steps"]
+        assert float(steps) == DIAGNOSTIC_ROWS
+        assert 0 < float(metrics[f"agpo/{name}/rewarded_steps"]) < DIAGNOSTIC_ROWS
+        assert float(on + off) / DIAGNOSTIC_ROWS == pytest.approx(float(metrics[f"agpo/{name}_mean"]), rel=1e-5)
+    _, plain = bonus.update(jax.random.PRNGKey(4), state, batch, jnp.asarray(0), config.hparams())
+    assert not any(k.endswith("rewarded_sum") for k in plain)  # no reward given, no split
+
+
 def test_agpo_refits_quality_detector_only_on_refit_steps(demos):
     config = TrainConfig(n_trees=10, buffer_size=512, buffer_insert=64, refit_every=3)
     bonus = make_agpo_bonus(config, demos.pairs(), OBS)

@@ -305,27 +305,30 @@ def test_policy_init_scale_sets_the_last_layer_and_is_checked():
 
 
 def test_the_bonus_is_read_apart_on_rewarded_and_unrewarded_steps():
-    """chunk_metrics sums each update's bonus and step counts on the steps with an env
-    reward above 0 and on the others, then divides: a chunk mean per kind of step, NaN
-    where a chunk had none of that kind."""
-    from types import SimpleNamespace
-
+    """chunk_metrics sums each update's bonus (and any other quantity given to
+    where_rewarded) and step counts on the steps with an env reward above 0 and on the
+    others, then divides: a chunk mean per kind of step, NaN where a chunk had none."""
     import jax.numpy as jnp
     import numpy as np
 
-    from agpo_jax.trainer.ppo import bonus_where_rewarded, chunk_metrics
+    from agpo_jax.bonuses.base import where_rewarded
+    from agpo_jax.trainer.ppo import chunk_metrics
 
-    updates = [SimpleNamespace(reward=jnp.array([[0.0, 1.0], [0.0, 0.5]]),
-                               bonus=jnp.array([[0.2, 0.1], [0.4, 0.3]])),
-               SimpleNamespace(reward=jnp.zeros((2, 2)), bonus=jnp.full((2, 2), 0.6))]
-    stacked = {k: jnp.stack([bonus_where_rewarded(u)[k] for u in updates])
-               for k in bonus_where_rewarded(updates[0])}
+    updates = [dict(reward=jnp.array([[0.0, 1.0], [0.0, 0.5]]),
+                    bonus=jnp.array([[0.2, 0.1], [0.4, 0.3]])),
+               dict(reward=jnp.zeros((2, 2)), bonus=jnp.full((2, 2), 0.6))]
+    split = lambda u: {**where_rewarded("bonus", u["bonus"], u["reward"]),
+                       **where_rewarded("agpo/quality", 1.0 - u["bonus"], u["reward"])}
+    stacked = {k: jnp.stack([split(u)[k] for u in updates]) for k in split(updates[0])}
     common = {"train/episodes": jnp.array([1.0, 1.0]), "train/episode_return_sum": jnp.ones(2),
               "train/rewarded_episodes": jnp.zeros(2)}
     out = chunk_metrics({**stacked, **common})
     assert float(out["bonus/on_rewarded_steps"]) == pytest.approx(0.2)   # (0.1 + 0.3) / 2
     assert float(out["bonus/off_rewarded_steps"]) == pytest.approx((0.2 + 0.4 + 4 * 0.6) / 6)
-    never = {k: jnp.stack([bonus_where_rewarded(updates[1])[k]] * 2) for k in stacked}
+    assert float(out["agpo/quality/on_rewarded_steps"]) == pytest.approx(0.8)
+    never = {k: jnp.stack([split(updates[1])[k]] * 2) for k in stacked}
     assert np.isnan(float(chunk_metrics({**never, **common})["bonus/on_rewarded_steps"]))
+    assert {k for k in out if k.startswith("agpo/")} == {"agpo/quality/on_rewarded_steps",
+                                                           "agpo/quality/off_rewarded_steps"}
     assert {k for k in out if k.startswith("bonus/")} == {"bonus/on_rewarded_steps",
                                                             "bonus/off_rewarded_steps"}

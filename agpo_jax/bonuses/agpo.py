@@ -58,7 +58,7 @@ from flax import struct
 
 from agpo_jax import detectors
 from agpo_jax.bonuses import replay
-from agpo_jax.bonuses.base import Bonus, flatten
+from agpo_jax.bonuses.base import Bonus, flatten, where_rewarded
 
 
 CALIBRATION_ROWS = 1024
@@ -201,13 +201,19 @@ def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
         return quality * (1.0 - anomaly)  # Eq. (11)
 
     def factors(key, state, batch):
-        """Mean A_q(s') and 1 - A_d(s, a) on a sample of the rollout, as it was scored."""
+        """Mean A_q(s') and 1 - A_d(s, a) on a sample of the rollout, as it was scored, and,
+        where the batch has the env reward, their sums on its rewarded rows and the others:
+        which factor makes B pay less (or more) in a sparse task's reward region."""
         flat = flatten(batch)
         rows = jax.random.randint(key, (DIAGNOSTIC_ROWS,), 0, flat.obs.shape[0])
         quality = score_standardized(detector, state.quality_detector, flat.next_obs[rows])
         demo_like = 1.0 - score_standardized(detector, state.demo_detector,
                                              demo_input(flat.obs[rows], flat.action[rows]))
-        return {"agpo/quality_mean": quality.mean(), "agpo/demo_likeness_mean": demo_like.mean()}
+        metrics = {"agpo/quality_mean": quality.mean(), "agpo/demo_likeness_mean": demo_like.mean()}
+        if flat.reward is not None:
+            metrics.update(where_rewarded("agpo/quality", quality, flat.reward[rows]))
+            metrics.update(where_rewarded("agpo/demo_likeness", demo_like, flat.reward[rows]))
+        return metrics
 
     def update(key, state, batch, update_index, hparams):
         diagnostics = factors(jax.random.fold_in(key, 1), state, batch)  # before the refit

@@ -33,6 +33,7 @@ class BonusBatch(NamedTuple):
     action: jax.Array    # [..., act], env actions in [-1, 1]
     next_obs: jax.Array  # [..., obs], the true next observations
     done: jax.Array      # [...]
+    reward: Any = None   # [...] the env reward, for diagnostics only (None where not given)
 
 
 class Bonus(NamedTuple):
@@ -47,7 +48,20 @@ def flatten(batch: BonusBatch) -> BonusBatch:
     return BonusBatch(batch.obs.reshape(-1, batch.obs.shape[-1]),
                       batch.action.reshape(-1, batch.action.shape[-1]),
                       batch.next_obs.reshape(-1, batch.next_obs.shape[-1]),
-                      batch.done.reshape(-1))
+                      batch.done.reshape(-1),
+                      None if batch.reward is None else batch.reward.reshape(-1))
+
+
+def where_rewarded(prefix: str, values: jax.Array, reward: jax.Array) -> Dict[str, jax.Array]:
+    """Sums of `values` and step counts over the steps with an env reward above 0 and the
+    others, as metrics `prefix/rewarded_sum` ... `prefix/unrewarded_steps`; the trainer's
+    chunk metrics divide them into `prefix/on_rewarded_steps` and `prefix/off_rewarded_steps`.
+    On a sparse task the two say whether a quantity is larger in the reward region or out."""
+    rewarded = (reward > 0).astype(jnp.float32)
+    return {f"{prefix}/rewarded_sum": (values * rewarded).sum(),
+            f"{prefix}/rewarded_steps": rewarded.sum(),
+            f"{prefix}/unrewarded_sum": (values * (1.0 - rewarded)).sum(),
+            f"{prefix}/unrewarded_steps": (1.0 - rewarded).sum()}
 
 
 def zero_bonus() -> Bonus:

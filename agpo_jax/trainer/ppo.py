@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from agpo_jax.bonuses.base import Bonus, BonusBatch, zero_bonus
+from agpo_jax.bonuses.base import Bonus, BonusBatch, where_rewarded, zero_bonus
 from agpo_jax.config import HParams, TrainConfig
 from agpo_jax.envs import Env, wrap, wrap_eval
 from agpo_jax.nn import make_policy_fn, networks, normalizer
@@ -113,17 +113,6 @@ def make_parts(config: TrainConfig, env: Env, bonus: Bonus) -> Parts:
                  evaluate=make_evaluate(config, eval_env, make_policy, length))
 
 
-def bonus_where_rewarded(data) -> Dict[str, jax.Array]:
-    """The bonus's sums and step counts over the rollout's steps with an env reward above 0
-    and the others. On a sparse task the two means say whether the bonus pays more for
-    staying in the reward region or for leaving it."""
-    rewarded = (data.reward > 0).astype(jnp.float32)
-    return {"bonus/rewarded_sum": (data.bonus * rewarded).sum(),
-            "bonus/rewarded_steps": rewarded.sum(),
-            "bonus/unrewarded_sum": (data.bonus * (1.0 - rewarded)).sum(),
-            "bonus/unrewarded_steps": (1.0 - rewarded).sum()}
-
-
 def _share(total: jax.Array, count: jax.Array) -> jax.Array:
     return jnp.where(count > 0, total / jnp.maximum(count, 1.0), jnp.nan)
 
@@ -131,16 +120,20 @@ def _share(total: jax.Array, count: jax.Array) -> jax.Array:
 def chunk_metrics(metrics: Dict[str, jax.Array]) -> Dict[str, jax.Array]:
     """A chunk's metrics from its updates' (leaves [updates_per_eval]): means, except the
     episode counts, which are summed into the chunk's episode return and rewarded share
-    (NaN where no episode ended in the chunk), and the bonus's sums where the env reward
-    was and was not above 0, summed into its mean on each (NaN where there were none)."""
+    (NaN where no episode ended in the chunk), and the sums where the env reward was and was
+    not above 0 (bonuses.base.where_rewarded), summed into a mean on each (NaN where there
+    were none)."""
     episodes = metrics["train/episodes"].sum()
     returns = metrics.pop("train/episode_return_sum").sum()
     rewarded = metrics.pop("train/rewarded_episodes").sum()
-    split = {k: metrics.pop(f"bonus/{k}").sum() for k in
-             ("rewarded_sum", "rewarded_steps", "unrewarded_sum", "unrewarded_steps")}
+    prefixes = [k[:-len("/rewarded_sum")] for k in metrics if k.endswith("/rewarded_sum")]
+    split = {p: {k: metrics.pop(f"{p}/{k}").sum() for k in
+                 ("rewarded_sum", "rewarded_steps", "unrewarded_sum", "unrewarded_steps")}
+             for p in prefixes}
     metrics = {k: v.mean() for k, v in metrics.items()}
-    metrics["bonus/on_rewarded_steps"] = _share(split["rewarded_sum"], split["rewarded_steps"])
-    metrics["bonus/off_rewarded_steps"] = _share(split["unrewarded_sum"], split["unrewarded_steps"])
+    for p, sums in split.items():
+        metrics[f"{p}/on_rewarded_steps"] = _share(sums["rewarded_sum"], sums["rewarded_steps"])
+        metrics[f"{p}/off_rewarded_steps"] = _share(sums["unrewarded_sum"], sums["unrewarded_steps"])
     metrics["train/episodes"] = episodes
     metrics["train/episode_return"] = _share(returns, episodes)
     # On a sparse task: whether exploration finds the reward at all.
@@ -159,7 +152,8 @@ def make_update(config: TrainConfig, parts: Parts, bonus: Bonus) -> Callable:
             (state.episode_return, state.episode_rewarded), key_rollout)
         bonus_state, bonus_metrics = bonus.update(
             key_bonus, state.bonus_state, BonusBatch(data.obs, data.action, data.next_obs,
-                                                     data.done), state.update_step, hparams)
+                                                     data.done, data.reward),
+            state.update_step, hparams)
         obs_stats = (normalizer.update(state.obs_stats, data.obs)
                      if config.ppo.normalize_observations else state.obs_stats)
         params, opt_state, metrics = parts.learn(state.params, state.opt_state, obs_stats, data,
@@ -167,7 +161,8 @@ def make_update(config: TrainConfig, parts: Parts, bonus: Bonus) -> Callable:
         metrics.update(rollout_metrics)
         metrics.update(bonus_metrics)
         metrics.update({"bonus/mean": data.bonus.mean(), "bonus/std": data.bonus.std(),
-                        "train/env_reward": data.reward.mean(), **bonus_where_rewarded(data)})
+                        "train/env_reward": data.reward.mean(),
+                        **where_rewarded("bonus", data.bonus, data.reward)})
         state = state.replace(params=params, opt_state=opt_state, obs_stats=obs_stats,
                               env_state=env_state, bonus_state=bonus_state, key=key,
                               update_step=state.update_step + 1,
@@ -289,7 +284,7 @@ def pieces(config: TrainConfig, env: Env, bonus: Optional[Bonus] = None) -> Dict
                              (state.episode_return, state.episode_rewarded), state.key)[2]
 
     def bonus_update(state, data, hparams):
-        batch = BonusBatch(data.obs, data.action, data.next_obs, data.done)
+        batch = BonusBatch(data.obs, data.action, data.next_obs, data.done, data.reward)
         return bonus.update(state.key, state.bonus_state, batch, state.update_step, hparams)
 
     def learn(state, data, hparams):
