@@ -30,3 +30,16 @@ def write_json(path: str, record) -> None:
     with open(path + ".tmp", "w") as f:
         json.dump(record, f, indent=1)
     os.replace(path + ".tmp", path)
+
+
+def cpu_provenance(script: str, argv) -> dict:
+    """The date, commit, card and command of a CPU analysis run as `python script ARGV`
+    (argv None: this process's own arguments)."""
+    import datetime
+    import platform
+    import sys
+
+    args = sys.argv[1:] if argv is None else argv
+    return {"date": datetime.date.today().isoformat(), "commit": commit(),
+            "device": f"CPU ({platform.machine()})",
+            "command": f"python {script} " + " ".join(args)}

@@ -146,15 +146,9 @@ def main(argv=None) -> List[Dict]:
           f"the demos of {record['demos']['file']}")
     print(table(rows))
     if args.json:
-        import datetime
-        import platform
-
-        from provenance import commit, write_json
+        from provenance import cpu_provenance, write_json
         write_json(args.json, {
-            "date": datetime.date.today().isoformat(), "commit": commit(),
-            "device": f"CPU ({platform.machine()})",
-            "command": "python experiments/analysis/demo_likeness.py " + " ".join(
-                sys.argv[1:] if argv is None else argv),
+            **cpu_provenance("experiments/analysis/demo_likeness.py", argv),
             "record": args.record, "detector": config.agpo.detector, "demos": record["demos"],
             "episodes": args.episodes, "seed": args.seed, "rows": rows})
     return rows

@@ -182,17 +182,10 @@ def main(argv=None) -> None:
     print(table(rows))
     print(summary(rows))
     if args.json:
-        import datetime
-        import platform
-
-        from provenance import commit, write_json
+        from provenance import cpu_provenance, write_json
         write_json(args.json, {
-            "date": datetime.date.today().isoformat(), "commit": commit(),
-            "device": f"CPU ({platform.machine()})",
-            "command": "python experiments/analysis/motion.py " + " ".join(
-                sys.argv[1:] if argv is None else argv),
+            **cpu_provenance("experiments/analysis/motion.py", argv),
             "sample": args.sample, "episodes": args.episodes, "seed": args.seed, "rows": rows})
-
 
 if __name__ == "__main__":
     main()
