@@ -229,9 +229,11 @@ def test_config_groups_its_settings_and_round_trips_through_json():
 
 
 def test_gradient_clipping_is_optional_and_brax_presets_turn_it_off():
-    # Brax's PPO (and Playground's DM Control config) use optax.adam with no clipping.
-    for env in ("halfcheetah", "hopper", "reacher", "cartpole_swingup", "finger_spin"):
+    # Brax's PPO (and Playground's DM Control config) use optax.adam with no clipping;
+    # PureJaxRL's (hopper's preset) clips the gradient's norm at 0.5, with Adam's eps 1e-5.
+    for env in ("halfcheetah", "reacher", "cartpole_swingup", "finger_spin"):
         assert (preset(env)["max_grad_norm"], preset(env)["adam_eps"]) == (0.0, 1e-8), env
+    assert (preset("hopper")["max_grad_norm"], preset("hopper")["adam_eps"]) == (0.5, 1e-5)
     key = jax.random.PRNGKey(0)
     runs = {}
     for norm in (0.0, 1e-3):
@@ -245,16 +247,19 @@ def test_gradient_clipping_is_optional_and_brax_presets_turn_it_off():
                            np.asarray(runs[1e-3]["train/value_loss"]))
 
 
-def test_mujoco_presets_use_braxs_loss_and_dm_control_presets_ours():
+def test_mujoco_presets_use_braxs_loss_unless_swept_to_purejaxrls():
     # The settings with which our PPO reached Brax's halfcheetah reference (ppo_vs_brax.md).
     brax_loss = dict(policy_init_scale=1.0, advantage_estimator="brax", gae_per_minibatch=True,
                      entropy_estimator="resample")
     defaults = {k: TrainConfig().get(k) for k in brax_loss}
     assert defaults != brax_loss
-    for env in ("halfcheetah", "halfcheetah_sparse", "hopper", "walker2d", "walker2d_sparse",
+    for env in ("halfcheetah", "halfcheetah_sparse", "walker2d", "walker2d_sparse",
                 "swimmer", "reacher"):
         assert {k: preset(env)[k] for k in brax_loss} == brax_loss, env
         TrainConfig(**{**preset(env), "env": env})  # the preset is a valid config
+    # hopper's preset sweep chose PureJaxRL's settings, with their own init and estimator
+    assert (preset("hopper")["policy_init_scale"], preset("hopper")["advantage_estimator"],
+            preset("hopper")["gae_per_minibatch"]) == (0.01, "gae", False)
     for env in ("cartpole_swingup", "cartpole_swingup_sparse", "finger_spin", "maze"):
         assert not set(brax_loss) & set(preset(env)), env
 
