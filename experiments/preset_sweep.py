@@ -17,7 +17,9 @@ within one standard error of the difference of the best is preferred if it takes
 more env steps per update (fewer, cheaper updates), and then the shipped preset.
 A sparse task takes its dense task's choice (cartpole_swingup_sparse from
 cartpole_swingup; halfcheetah_sparse and walker2d_sparse from their dense tasks), so
-the sparse tasks test the choice rather than make it.
+the sparse tasks test the choice rather than make it. A task's later rounds of
+candidates (`ROUNDS`, each fixed before its cells run) join the choice once all of a
+round's cells are recorded.
 """
 
 from __future__ import annotations
@@ -56,9 +58,20 @@ LOCOMOTION = {
     # PureJaxRL's ppo_continuous_action.py (hopper), with our loss: agpo_jax.presets.PUREJAXRL.
     "purejaxrl": PUREJAXRL,
 }
-FAMILY = {"cartpole_swingup": DMC, "finger_spin": DMC, "hopper": LOCOMOTION,
-          "walker2d": LOCOMOTION, "swimmer": LOCOMOTION, "reacher": LOCOMOTION,
-          "halfcheetah": LOCOMOTION}
+# A task's later rounds: candidates added after its first round's cells, each fixed before
+# its own cells run (the reasons in experiments/RESULTS.md). The rule chooses over every
+# round once all are recorded; until then over the complete leading rounds.
+FINGER_ROUND2 = {
+    # 16x updates with PureJaxRL's 256 x 256 networks for the policy and the value.
+    "u1w": dict(batch_size=256, num_minibatches=8, policy_hidden=(256, 256),
+                value_hidden=(256, 256)),
+    # PureJaxRL's settings whole, which lifted hopper from Brax's plateau.
+    "purejaxrl": PUREJAXRL,
+}
+ROUNDS = {"cartpole_swingup": [DMC], "finger_spin": [DMC, FINGER_ROUND2],
+          "hopper": [LOCOMOTION], "walker2d": [LOCOMOTION], "swimmer": [LOCOMOTION],
+          "reacher": [LOCOMOTION], "halfcheetah": [LOCOMOTION]}
+FAMILY = {task: {c: s for r in rounds for c, s in r.items()} for task, rounds in ROUNDS.items()}
 DENSE_OF = {"cartpole_swingup_sparse": "cartpole_swingup", "halfcheetah_sparse": "halfcheetah",
             "walker2d_sparse": "walker2d"}
 # Fig. 5 folders whose PPO cells may have run a sparse task at its dense task's choice (the
@@ -133,6 +146,17 @@ def load(task: str, sweep: str = SWEEP):
     return out
 
 
+def decided(task: str, sweep: str = SWEEP) -> dict:
+    """{candidate: record} the rule chooses from: the recorded cells of the task's complete
+    leading rounds ({} while its first round is incomplete)."""
+    records, out = load(task, sweep), {}
+    for round_ in ROUNDS.get(task, []):
+        if not set(round_) <= set(records):
+            break
+        out.update({c: records[c] for c in round_})
+    return out
+
+
 def steps_per_update(config: dict) -> int:
     unrolls = config["batch_size"] * config["num_minibatches"] // config["num_envs"]
     return config["num_envs"] * config["unroll_length"] * unrolls
@@ -166,8 +190,11 @@ def report(sweep: str = SWEEP):
             lines.append(f"| {task} | {candidate} | {spu:,} | {rec['env_steps_per_seed'] // spu} | "
                          f"{rec['final_mean']:.1f} ± {rec['final_std']:.1f} | "
                          f"{rec['gpu_minutes']:.2f} | {rec['device']} |")
-        if records:
-            lines.append(f"| {task} | **chosen: {choose(records)}** | | | | | |")
+        choosing = decided(task, sweep)
+        if choosing:
+            pending = [c for c in records if c not in choosing]
+            lines.append(f"| {task} | **chosen: {choose(choosing)}**" +
+                         (f" (before {', '.join(pending)})" if pending else "") + " | | | | | |")
     return "\n".join(lines)
 
 
@@ -176,7 +203,7 @@ def readings(sweep: str = SWEEP) -> list:
     import math
     out = []
     for task in FAMILY:
-        records = load(task, sweep)
+        records = decided(task, sweep)
         if len(records) < 2:
             continue
         best = choose(records)
@@ -225,7 +252,7 @@ def markdown(entries: dict) -> str:
 def sweep_of(task: str) -> str:
     """The sweep a task's choice comes from: SWEEP once every candidate is recorded there."""
     dense = DENSE_OF.get(task, task)
-    return SWEEP if len(load(dense, SWEEP)) == len(FAMILY[dense]) else ARCHIVE
+    return SWEEP if decided(dense, SWEEP) else ARCHIVE
 
 
 def chosen_records() -> dict:
@@ -235,7 +262,7 @@ def chosen_records() -> dict:
     out = {}
     for task in FAMILY:
         sweep = sweep_of(task)
-        records = load(task, sweep)
+        records = decided(task, sweep)
         if records:
             best = choose(records)
             out[task] = (best, records[best], sweep)

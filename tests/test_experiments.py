@@ -754,3 +754,30 @@ def test_demo_likeness_takes_only_an_agpo_cartpole_record(tmp_path, capsys):
         with pytest.raises(SystemExit):
             demo_likeness.main([str(path)])
         assert message in capsys.readouterr().err
+
+
+def test_a_later_round_of_candidates_joins_the_choice_only_when_complete(tmp_path):
+    import preset_sweep
+    task, (first, second) = "finger_spin", preset_sweep.ROUNDS["finger_spin"]
+    config = dict(num_envs=2048, batch_size=256, num_minibatches=8, unroll_length=30)
+
+    def record(candidate, mean):
+        path = preset_sweep.record_path(task, candidate, str(tmp_path))
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        with open(path, "w") as f:
+            json.dump(dict(final_mean=mean, final_std=1.0, seeds=5, config=config,
+                           env_steps_per_seed=20_000_000, gpu_minutes=1.0, device="card"), f)
+
+    for i, candidate in enumerate(list(first)[:-1]):
+        record(candidate, 100.0 + i)
+    assert preset_sweep.decided(task, str(tmp_path)) == {}  # the first round is incomplete
+    record(list(first)[-1], 50.0)
+    assert set(preset_sweep.decided(task, str(tmp_path))) == set(first)
+    newcomer, *others = list(second)
+    record(newcomer, 900.0)  # the best cell, but its round is not complete
+    assert set(preset_sweep.decided(task, str(tmp_path))) == set(first)
+    assert "(before " + newcomer + ")" in preset_sweep.report(str(tmp_path))
+    for candidate in others:
+        record(candidate, 10.0)
+    decided = preset_sweep.decided(task, str(tmp_path))
+    assert set(decided) == set(first) | set(second) and preset_sweep.choose(decided) == newcomer
