@@ -7,6 +7,9 @@ Rows, each in its own subprocess so that its peak GPU memory is its own:
   agpo_if    our AGPO with the isolation forest
   agpo_svm   our AGPO with the one-class SVM
   agpo_if_5  AGPO (iforest), 5 seeds in one vmapped program
+  ppo_5      our PPO, 5 seeds in one vmapped program: a Fig. 5 or preset cell's program, so
+             5 x the budget / its steps/s is such a cell's training time alone (not in the
+             default set)
   pieces_ppo, pieces_agpo_if, pieces_agpo_svm (not in the default set)
              each compiled piece of one update timed apart (rollout, bonus update,
              learn = GAE + epochs x minibatches, evaluate), to show where the time goes
@@ -258,6 +261,7 @@ _ROW_FUNCTIONS = {
     "raw": (row_raw, ()), "brax_ppo": (row_brax, ()),
     "ppo": (row_ours, ("ppo",)), "agpo_if": (row_ours, ("agpo", "iforest")),
     "agpo_svm": (row_ours, ("agpo", "ocsvm")), "agpo_if_5": (row_ours, ("agpo", "iforest", 5)),
+    "ppo_5": (row_ours, ("ppo", "iforest", 5)),
     "pieces_ppo": (row_pieces, ("ppo",)), "pieces_agpo_if": (row_pieces, ("agpo", "iforest")),
     "pieces_agpo_svm": (row_pieces, ("agpo", "ocsvm")), "eval_batch": (row_eval_batch, ()),
 }
