@@ -781,3 +781,16 @@ def test_a_later_round_of_candidates_joins_the_choice_only_when_complete(tmp_pat
         record(candidate, 10.0)
     decided = preset_sweep.decided(task, str(tmp_path))
     assert set(decided) == set(first) | set(second) and preset_sweep.choose(decided) == newcomer
+
+
+def test_every_sweep_candidate_is_a_valid_cell_of_its_task():
+    # A candidate that fails its config's checks would only fail on the card.
+    import preset_sweep
+    from agpo_jax.resolve import resolve
+    for task, family in preset_sweep.FAMILY.items():
+        for candidate in family:
+            config = resolve(dict(env=task, method="ppo",
+                                  **preset_sweep.candidate_settings(task, candidate)))
+            assert config.total_steps // config.steps_per_update >= config.num_evals, (task, candidate)
+            for key, value in family[candidate].items():
+                assert config.get(key) == value, (task, candidate, key)
