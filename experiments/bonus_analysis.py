@@ -20,21 +20,17 @@ fig4 (a task with shipped source policies, e.g. halfcheetah; the maze works too)
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
-import sys
 import time
 
 import numpy as np
 
-from provenance import commit
+from provenance import run_header
 
 
 def provenance(argv):
-    args = sys.argv[1:] if argv is None else argv
-    return dict(date=datetime.date.today().isoformat(), commit=commit(),
-                command="python experiments/bonus_analysis.py " + " ".join(args))
+    return run_header("experiments/bonus_analysis.py", argv)
 
 
 def rank(x: np.ndarray) -> np.ndarray:

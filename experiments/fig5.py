@@ -39,7 +39,7 @@ import shutil
 import sys
 import time
 
-from provenance import commit, write_json
+from provenance import commit, device_kind, write_json
 
 TASKS = ("halfcheetah", "hopper", "reacher", "swimmer", "walker2d", "halfcheetah_sparse",
          "walker2d_sparse", "cartpole_swingup_sparse", "finger_spin")
@@ -170,11 +170,6 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
         shutil.rmtree(progress_dir, ignore_errors=True)
         _remove_if_empty(os.path.dirname(progress_dir))
     return record
-
-
-def device_kind() -> str:
-    import jax
-    return str(jax.devices()[0].device_kind)
 
 
 def cell_record(task, method, seeds, betas, config, cell, ran, batch) -> dict:

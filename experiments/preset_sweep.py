@@ -250,7 +250,8 @@ def markdown(entries: dict) -> str:
 
 
 def sweep_of(task: str) -> str:
-    """The sweep a task's choice comes from: SWEEP once every candidate is recorded there."""
+    """The sweep a task's choice comes from: SWEEP once its first round of candidates is
+    recorded there, else ARCHIVE."""
     dense = DENSE_OF.get(task, task)
     return SWEEP if decided(dense, SWEEP) else ARCHIVE
 

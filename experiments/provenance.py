@@ -32,14 +32,26 @@ def write_json(path: str, record) -> None:
     os.replace(path + ".tmp", path)
 
 
-def cpu_provenance(script: str, argv) -> dict:
-    """The date, commit, card and command of a CPU analysis run as `python script ARGV`
-    (argv None: this process's own arguments)."""
+def run_header(script: str, argv) -> dict:
+    """The date, commit and command of a run as `python script ARGV` (argv None: this
+    process's own arguments)."""
     import datetime
-    import platform
     import sys
 
     args = sys.argv[1:] if argv is None else argv
     return {"date": datetime.date.today().isoformat(), "commit": commit(),
-            "device": f"CPU ({platform.machine()})",
             "command": f"python {script} " + " ".join(args)}
+
+
+def cpu_provenance(script: str, argv) -> dict:
+    """run_header with the card of a CPU analysis run."""
+    import platform
+
+    return {**run_header(script, argv), "device": f"CPU ({platform.machine()})"}
+
+
+def device_kind() -> str:
+    """The card this process computes on, as JAX names it."""
+    import jax
+
+    return str(jax.devices()[0].device_kind)

@@ -88,7 +88,7 @@ def demo_rows(demos, likeness) -> Dict[str, float]:
 def measure(path: str, likeness, episodes: int, seed: int) -> Dict[str, float]:
     """The file's policies play; their live steps pooled, and the on - off difference of each
     policy that reaches the region (motion.play's arrays)."""
-    _, _, observations, alive, actions = play(path, episodes, False, seed)
+    _, _, observations, alive, actions = play(path, episodes, False, seed, with_actions=True)
     # step t takes obs[t] to obs[t + 1]; it is live when alive[t + 1] (alive before step t)
     obs, live = observations[:-1], alive[1:] > 0
     rewarded = in_reward_region(observations[1:])

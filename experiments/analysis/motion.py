@@ -80,11 +80,12 @@ def pattern(row: Dict[str, float]) -> str:
     return "stays below" if row["upright"] == 0 else "touches the top"
 
 
-def play(path: str, episodes: int, sample: bool, seed: int):
+def play(path: str, episodes: int, sample: bool, seed: int, with_actions: bool = False):
     """Every policy of the file plays `episodes` episodes, all in one compiled rollout: the
     policies' parameters are stacked and each maps its own block of the envs. Returns the
-    header, returns [P, E], observations [T + 1, P, E, obs], alive [T + 1, P, E] and, for
-    mean actions, the action at each observation [T + 1, P, E, act] (None with `sample`)."""
+    header, returns [P, E], observations [T + 1, P, E, obs], alive [T + 1, P, E] and, with
+    `with_actions` and mean actions, the action at each observation [T + 1, P, E, act]
+    (else None)."""
     import jax
     import jax.numpy as jnp
 
@@ -105,7 +106,8 @@ def play(path: str, episodes: int, sample: bool, seed: int):
 
     returns, observations, alive = rollout(header["env"], policy, count * episodes,
                                            jax.random.PRNGKey(seed), sample=sample)
-    actions = None if sample else np.asarray(jax.jit(jax.vmap(policy))(observations))
+    actions = (np.asarray(jax.jit(jax.vmap(policy))(observations))
+               if with_actions and not sample else None)
     per_policy = lambda x: np.asarray(x).reshape((x.shape[0], count, episodes) + x.shape[2:])
     return (header, np.asarray(returns).reshape(count, episodes), per_policy(observations),
             per_policy(alive), None if actions is None else per_policy(actions))
