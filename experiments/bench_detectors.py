@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-from provenance import commit
+from provenance import commit, device_kind
 
 
 def timed(fn, repeats=3):
@@ -48,7 +48,7 @@ def main():
 
     from agpo_jax.detectors import iforest, ocsvm
 
-    device = str(jax.devices()[0].device_kind)
+    device = device_kind()
     fit_if = jax.jit(lambda k, x: iforest.fit(k, x, n_trees=args.trees))
     score_if = jax.jit(iforest.score)
     fit_svm = jax.jit(lambda k, x: ocsvm.fit(k, x, max_samples=args.svm_samples))

@@ -23,7 +23,7 @@ import os
 import sys
 import time
 
-from provenance import commit
+from provenance import commit, device_kind
 
 
 METHODS = ("agpo-iforest", "ppo")  # labels as in fig5 (agpo_jax.methods.method_fields)
@@ -93,7 +93,7 @@ def main(argv=None):
             row["efficiency"] = row["steps_per_s"] / (n * base["steps_per_s"]) if base else None
             rows.append(row)
             print(json.dumps(row), flush=True)
-    device = str(jax.devices()[0].device_kind)
+    device = device_kind()
     lines = [f"# bench_multigpu: {args.env}, {args.method}, {args.steps:,} env steps per seed", "",
              f"- devices: {available} x {device}", f"- date: {datetime.date.today().isoformat()}",
              f"- commit: {commit()}",

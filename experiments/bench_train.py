@@ -35,7 +35,7 @@ import subprocess
 import sys
 import time
 
-from provenance import commit
+from provenance import commit, device_kind
 
 ROWS = ("raw", "brax_ppo", "ppo", "agpo_if", "agpo_svm", "agpo_if_5")
 
@@ -256,20 +256,24 @@ def row_brax(env_name, steps, tiny):
             "envs": config.ppo.num_envs, "seeds": 1, "eval_return": float(last.get("eval/episode_reward", 0))}
 
 
-# row name -> (function, extra arguments after (env_name, steps, tiny))
+# row name -> (function, its keyword arguments after (env_name, steps, tiny))
 _ROW_FUNCTIONS = {
-    "raw": (row_raw, ()), "brax_ppo": (row_brax, ()),
-    "ppo": (row_ours, ("ppo",)), "agpo_if": (row_ours, ("agpo", "iforest")),
-    "agpo_svm": (row_ours, ("agpo", "ocsvm")), "agpo_if_5": (row_ours, ("agpo", "iforest", 5)),
-    "ppo_5": (row_ours, ("ppo", "iforest", 5)),
-    "pieces_ppo": (row_pieces, ("ppo",)), "pieces_agpo_if": (row_pieces, ("agpo", "iforest")),
-    "pieces_agpo_svm": (row_pieces, ("agpo", "ocsvm")), "eval_batch": (row_eval_batch, ()),
+    "raw": (row_raw, {}), "brax_ppo": (row_brax, {}),
+    "ppo": (row_ours, dict(method="ppo")),
+    "agpo_if": (row_ours, dict(method="agpo", detector="iforest")),
+    "agpo_svm": (row_ours, dict(method="agpo", detector="ocsvm")),
+    "agpo_if_5": (row_ours, dict(method="agpo", detector="iforest", seeds=5)),
+    "ppo_5": (row_ours, dict(method="ppo", seeds=5)),
+    "pieces_ppo": (row_pieces, dict(method="ppo")),
+    "pieces_agpo_if": (row_pieces, dict(method="agpo", detector="iforest")),
+    "pieces_agpo_svm": (row_pieces, dict(method="agpo", detector="ocsvm")),
+    "eval_batch": (row_eval_batch, {}),
 }
 
 
 def run_row(name, env_name, steps, tiny):
-    function, extra = _ROW_FUNCTIONS[name]  # names are checked in main()
-    result = function(env_name, steps, tiny, *extra)
+    function, options = _ROW_FUNCTIONS[name]  # names are checked in main()
+    result = function(env_name, steps, tiny, **options)
     result["peak_mem_mb"] = _peak_memory_mb()
     return result
 
@@ -332,8 +336,7 @@ def main():
     if args.row:
         print("RESULT " + json.dumps(run_row(args.row, args.env, args.steps, args.tiny)))
         return
-    import jax
-    device = str(jax.devices()[0].device_kind)
+    device = device_kind()
     results = {}
     for name in args.rows.split(","):
         cmd = [sys.executable, __file__, "--row", name, "--env", args.env, "--steps", str(args.steps)]

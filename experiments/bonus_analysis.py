@@ -26,7 +26,7 @@ import time
 
 import numpy as np
 
-from provenance import run_header
+from provenance import device_kind, run_header
 
 
 def provenance(argv):
@@ -148,7 +148,7 @@ def fig3(args):
                  for k in range(int(sources.max()) + 1)}
     record = dict(figure="fig3", task="maze", trajectories=len(obs), trees=args.trees,
                   seed=args.seed, spearman_return_vs_mean_score=rho, by_source=by_source,
-                  device=str(jax.devices()[0].device_kind), **provenance(args.argv))
+                  device=device_kind(), **provenance(args.argv))
     with open(args.out + ".json", "w") as f:
         json.dump(record, f, indent=2)
     print(json.dumps(record, indent=2))
@@ -217,7 +217,7 @@ def fig4(args):
                   eval_trajectories=len(obs), seed=args.seed,
                   spearman_return_vs_mean_1_minus_Ad=rho_density,
                   spearman_return_vs_mean_bonus=rho_bonus, by_source=by_source,
-                  wall_s=time.time() - t0, device=str(jax.devices()[0].device_kind),
+                  wall_s=time.time() - t0, device=device_kind(),
                   **provenance(args.argv))
     with open(args.out + ".json", "w") as f:
         json.dump(record, f, indent=2)

@@ -20,7 +20,7 @@ import datetime
 import sys
 import time
 
-from provenance import commit, write_json
+from provenance import commit, device_kind, write_json
 
 
 def shim_device_put_replicated():
@@ -87,8 +87,7 @@ def main(argv=None):
     except ValueError as error:
         parser.error(str(error))
 
-    import jax
-    record = {"env": args.env, "steps": args.steps, "device": jax.devices()[0].device_kind,
+    record = {"env": args.env, "steps": args.steps, "device": device_kind(),
               "date": datetime.date.today().isoformat(), "commit": commit(),
               "command": "python experiments/brax_reference.py " + " ".join(sys.argv[1:] if argv is None else argv),
               "changes": args.set, "seeds": {}}

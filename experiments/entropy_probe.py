@@ -19,7 +19,7 @@ import sys
 
 import numpy as np
 
-from provenance import commit, write_json
+from provenance import commit, device_kind, write_json
 
 
 def scale_on_pool(config, state, seeds: int):
@@ -78,10 +78,9 @@ def main(argv=None):
         parser.error(f"--estimators: {', '.join(unknown)} not in {', '.join(ENTROPY_ESTIMATORS)}")
     if args.seeds < 1 or args.steps < 1:
         parser.error("--seeds and --steps must be positive")
-    import jax
     record = dict(env=args.env, method=args.method, seeds=args.seeds, steps=args.steps,
                   command="python " + " ".join([os.path.relpath(__file__)] + sys.argv[1:]),
-                  commit=commit(), device=jax.devices()[0].device_kind,
+                  commit=commit(), device=device_kind(),
                   date=datetime.date.today().isoformat(), by_estimator={})
     for estimator in estimators:
         record["by_estimator"][estimator] = probe(args.env, args.method, estimator, args.seeds,

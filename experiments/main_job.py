@@ -38,7 +38,7 @@ def final_evals(metrics_csv: str, seeds: int) -> tuple:
 
 def device() -> str:
     import jax
-    return f"{jax.devices()[0].device_kind} ({os.cpu_count()} cores, jax {jax.__version__})"
+    return f"{provenance.device_kind()} ({os.cpu_count()} cores, jax {jax.__version__})"
 
 
 def run_all(names, seeds: int, jobs: int, scratch: str, extra: list) -> dict:

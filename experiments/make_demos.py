@@ -54,7 +54,7 @@ import time
 
 import numpy as np
 
-from provenance import commit
+from provenance import commit, device_kind
 
 TASKS = ("halfcheetah", "hopper", "reacher", "swimmer", "walker2d", "cartpole_swingup",
          "finger_spin")
@@ -431,7 +431,7 @@ def main(argv=None):
 
     os.makedirs(args.out, exist_ok=True)
     log = _logger(os.path.join(args.out, f"{pool_task}_make_demos.log"))
-    device, date = str(jax.devices()[0].device_kind), datetime.date.today().isoformat()
+    device, date = device_kind(), datetime.date.today().isoformat()
     log(f"make_demos {pool_task} on {device}, {date}, commit {commit()}")
     env, pool_env = _envs(task, pool_task)
     snapshots, rows, compile_s, train_s, status = train_snapshots(

@@ -20,7 +20,7 @@ import os
 import sys
 import time
 
-from provenance import commit
+from provenance import commit, device_kind
 
 
 def check_task(task: str, episodes: int, seed: int) -> dict:
@@ -69,9 +69,7 @@ def main(argv=None):
         if not os.path.exists(demos.sources_path(task)):
             parser.error(f"--tasks: no source policies ship for {task!r} "
                          f"({demos.sources_path(task)} is missing)")
-    import jax
-
-    device = str(jax.devices()[0].device_kind)
+    device = device_kind()
     results = []
     for task in tasks:
         result = check_task(task, args.episodes, args.seed)
