@@ -45,7 +45,8 @@ PRESETS: Dict[str, Dict[str, Any]] = {
     "halfcheetah": dict(_BRAX_HALFCHEETAH),
     "halfcheetah_sparse": dict(_BRAX_HALFCHEETAH),
     # Hopper, Walker2d, Swimmer: the halfcheetah settings with Brax's ant/humanoid discount 0.97
-    # (the notebook trains these with SAC, so there is no Brax PPO preset to cite).
+    # (the notebook trains these with SAC, so there is no Brax PPO preset to cite). Hopper's
+    # and Walker2d's are their sweeps' sources; the choices are below.
     "hopper": dict(_BRAX_HALFCHEETAH, discounting=0.97),
     "walker2d": dict(_BRAX_HALFCHEETAH, discounting=0.97),
     "walker2d_sparse": dict(_BRAX_HALFCHEETAH, discounting=0.97),
@@ -107,6 +108,11 @@ PUREJAXRL = dict(unroll_length=10, batch_size=64, num_minibatches=32, update_epo
 # against 571 +- 64 for the halfcheetah-derived source settings and 499 +- 128 for those
 # with 8x more updates (experiments/results/presets.md).
 PRESETS["hopper"] = dict(SOURCES["hopper"], **PUREJAXRL)
+# Walker2d the same, by the same rule from the same three candidates: 5,271 +- 420 against
+# 869 +- 475 (source settings) and 863 +- 554 (8x more updates). The sparse task takes its
+# dense task's choice.
+PRESETS["walker2d"] = dict(SOURCES["walker2d"], **PUREJAXRL)
+PRESETS["walker2d_sparse"] = dict(PRESETS["walker2d"])
 
 
 def preset(env: str) -> Dict[str, Any]:

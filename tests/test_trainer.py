@@ -230,10 +230,12 @@ def test_config_groups_its_settings_and_round_trips_through_json():
 
 def test_gradient_clipping_is_optional_and_brax_presets_turn_it_off():
     # Brax's PPO (and Playground's DM Control config) use optax.adam with no clipping;
-    # PureJaxRL's (hopper's preset) clips the gradient's norm at 0.5, with Adam's eps 1e-5.
+    # PureJaxRL's (hopper's and walker2d's presets) clips the gradient's norm at 0.5, with
+    # Adam's eps 1e-5.
     for env in ("halfcheetah", "reacher", "cartpole_swingup", "finger_spin"):
         assert (preset(env)["max_grad_norm"], preset(env)["adam_eps"]) == (0.0, 1e-8), env
-    assert (preset("hopper")["max_grad_norm"], preset("hopper")["adam_eps"]) == (0.5, 1e-5)
+    for env in ("hopper", "walker2d", "walker2d_sparse"):
+        assert (preset(env)["max_grad_norm"], preset(env)["adam_eps"]) == (0.5, 1e-5), env
     key = jax.random.PRNGKey(0)
     runs = {}
     for norm in (0.0, 1e-3):
@@ -253,13 +255,15 @@ def test_mujoco_presets_use_braxs_loss_unless_swept_to_purejaxrls():
                      entropy_estimator="resample")
     defaults = {k: TrainConfig().get(k) for k in brax_loss}
     assert defaults != brax_loss
-    for env in ("halfcheetah", "halfcheetah_sparse", "walker2d", "walker2d_sparse",
-                "swimmer", "reacher"):
+    for env in ("halfcheetah", "halfcheetah_sparse", "swimmer", "reacher"):
         assert {k: preset(env)[k] for k in brax_loss} == brax_loss, env
         TrainConfig(**{**preset(env), "env": env})  # the preset is a valid config
-    # hopper's preset sweep chose PureJaxRL's settings, with their own init and estimator
-    assert (preset("hopper")["policy_init_scale"], preset("hopper")["advantage_estimator"],
-            preset("hopper")["gae_per_minibatch"]) == (0.01, "gae", False)
+    # hopper's and walker2d's sweeps chose PureJaxRL's settings, with their own init and
+    # estimator; the sparse walker takes its dense task's choice
+    for env in ("hopper", "walker2d", "walker2d_sparse"):
+        assert (preset(env)["policy_init_scale"], preset(env)["advantage_estimator"],
+                preset(env)["gae_per_minibatch"]) == (0.01, "gae", False), env
+        TrainConfig(**{**preset(env), "env": env})
     for env in ("cartpole_swingup", "cartpole_swingup_sparse", "finger_spin", "maze"):
         assert not set(brax_loss) & set(preset(env)), env
 
