@@ -5,8 +5,9 @@ paper's budget (20M env steps; 10M for reacher), with the task's preset. It writ
 `experiments/results/fig5/<task>__<method>.json`: the learning curve per seed, the
 device, the GPU-minutes, the command and the commit; and beside it
 `<task>__<method>_policies.npz`, every program's final policy
-(`agpo_jax.demos.policies.load_policy(file, k)`). A cell already recorded is skipped, so
-the grid fills over many calls.
+(`agpo_jax.demos.policies.load_policy(file, k)`), and for AGPO `<task>__<method>_detectors.npz`,
+every program's final A_d and A_q (`agpo_jax.bonuses.agpo.load_detectors`). A cell already
+recorded is skipped, so the grid fills over many calls.
 
     python experiments/fig5.py --task halfcheetah --method agpo-iforest
     python experiments/fig5.py --list                       # what is done, what is left
@@ -165,6 +166,8 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     record = cell_record(task, method, seeds, betas, config, cell, ran, batch)
     path = cell_path(task, method, results, config.demo.demo_mix, ",".join(map(str, betas or [])))
     record["policies"] = save_final_policies(path, config, ran.state, record)
+    if config.method == "agpo":
+        record["detectors"] = save_final_detectors(path, ran.state)
     write_json(path, record)
     if progress_dir:
         shutil.rmtree(progress_dir, ignore_errors=True)
@@ -233,6 +236,19 @@ def save_final_policies(path: str, config, state, record: dict) -> str:
     policies.save_policies(os.path.join(os.path.dirname(path), name), header,
                            [pick(state.params["policy"], k) for k in range(lanes)],
                            [pick(state.obs_stats, k) for k in range(lanes)])
+    return name
+
+
+def save_final_detectors(path: str, state) -> str:
+    """An AGPO cell's final A_d and A_q, every program's, beside its record
+    (PATH_detectors.npz; `agpo_jax.bonuses.agpo.load_detectors` reads it): A_q depends on
+    the states a run visited, so only the run can say what it scored at the end. Returns
+    the file's name, relative to the record's folder."""
+    from agpo_jax.bonuses import agpo
+
+    name = os.path.splitext(os.path.basename(path))[0] + "_detectors.npz"
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    agpo.save_detectors(os.path.join(os.path.dirname(path), name), state.bonus_state)
     return name
 
 

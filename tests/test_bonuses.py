@@ -309,3 +309,37 @@ def test_rnd_return_normaliser_follows_a_traced_discount():
     alone, _ = bonus.update(jax.random.PRNGKey(2), state, batch, jnp.int32(0),
                             config.replace(intrinsic_discounting=0.5).hparams())
     np.testing.assert_allclose(np.asarray(alone.return_stats.var), var[1], rtol=1e-6)
+
+
+@pytest.mark.parametrize("detector", ["iforest", "ocsvm"])
+def test_agpo_detectors_saved_and_loaded_score_as_before(demos, detector, tmp_path):
+    """A run's final A_d and A_q (every program's) come back from their file and score the
+    same factors; a file of another detector is refused."""
+    from agpo_jax.bonuses import agpo
+    config = TrainConfig(detector=detector, n_trees=10, ocsvm_samples=128, buffer_size=512,
+                         buffer_insert=64)
+    bonus = make_agpo_bonus(config, demos.pairs(), OBS)
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)  # two programs, as fig5 vmaps them
+    state = jax.vmap(bonus.init)(keys)
+    batch = jax.tree.map(lambda x: jnp.stack([x, x + 0.5]), random_batch(jax.random.PRNGKey(2)))
+    state = jax.vmap(bonus.warmup)(keys, state, batch)
+    agpo.save_detectors(str(tmp_path / "d.npz"), state)
+    loaded = agpo.load_detectors(str(tmp_path / "d.npz"), config, demos.pairs(), OBS)
+    scores = agpo.make_factor_scores(config, demos.pairs(), OBS)
+    probe = random_batch(jax.random.PRNGKey(3), (32,))
+    for k in range(2):
+        pick = lambda tree: jax.tree.map(lambda x: x[k], tree)
+        before = scores(pick(state), probe.obs, probe.action, probe.next_obs)
+        after = scores(pick(loaded), probe.obs, probe.action, probe.next_obs)
+        for b, a in zip(before, after):
+            np.testing.assert_array_equal(np.asarray(b), np.asarray(a))
+        b = bonus.compute(pick(state), probe.obs, probe.action, probe.next_obs)
+        np.testing.assert_allclose(np.asarray(before[0] * before[1]), np.asarray(b), rtol=1e-6)
+    # the two programs' A_q were fitted on different states, so they score apart
+    a_q = [np.asarray(scores(jax.tree.map(lambda x: x[k], loaded), probe.obs, probe.action,
+                             probe.next_obs)[0]) for k in range(2)]
+    assert not np.allclose(a_q[0], a_q[1])
+    other = TrainConfig(detector="ocsvm" if detector == "iforest" else "iforest", n_trees=10,
+                        ocsvm_samples=128, buffer_size=512, buffer_insert=64)
+    with pytest.raises(ValueError, match="other detectors"):
+        agpo.load_detectors(str(tmp_path / "d.npz"), other, demos.pairs(), OBS)

@@ -38,6 +38,20 @@ def test_fig5_records_a_cell_then_skips_it(tmp_path, capsys):
     assert fig5.main(argv) is None and "already recorded" in capsys.readouterr().out
     # The default progress folder went with the finished cell, empty parents too.
     assert not os.path.exists(os.path.dirname(fig5.progress_folder(str(tmp_path / "x.json"))))
+    # Every program's final detectors are kept, and final_bonus.py scores each program's
+    # policy with its own (its regions are cartpole's; on the maze only the wiring is read).
+    assert saved["detectors"] == "maze__agpo-iforest_detectors.npz"
+    sys.path.insert(0, os.path.join(ROOT, "experiments", "analysis"))
+    import final_bonus
+    result = final_bonus.measure(str(tmp_path / "maze__agpo-iforest.json"), 2, 0)
+    assert [r["program"] for r in result["programs"]] == [1, 2]
+    for regions in [r["regions"] for r in result["programs"]] + [result["pooled"]]:
+        assert sum(r["share"] for r in regions.values()) == pytest.approx(1.0)
+        for r in regions.values():
+            assert all(0.0 <= r[f] <= 1.0 for f in final_bonus.FACTORS if r[f] == r[f])
+    with pytest.raises(SystemExit):
+        final_bonus.main([str(tmp_path / "maze__agpo-iforest.json")])
+    assert "this reads cartpole only" in capsys.readouterr().err
 
 
 @pytest.mark.slow
@@ -709,6 +723,34 @@ def test_motion_tells_balancing_from_swinging_through(tmp_path, capsys):
     assert "holds maze policies; this reads cartpole motion only" in capsys.readouterr().err
     assert motion.labels(["a/x/p.npz", "a/y/p.npz"]) == {"a/x/p.npz": "x/p.npz", "a/y/p.npz": "y/p.npz"}
     assert motion.labels(["a/x/p.npz"]) == {"a/x/p.npz": "p.npz"}
+
+
+def test_final_bonus_splits_cartpole_steps_into_three_regions(tmp_path, capsys):
+    """final_bonus.py's regions on made-up observations: centred upright (the reward's),
+    upright off the centre, and below; each factor's mean over the live steps of each."""
+    sys.path.insert(0, os.path.join(ROOT, "experiments", "analysis"))
+    import numpy as np
+    import final_bonus
+
+    obs = np.zeros((4, 5))
+    obs[:, 1] = [1.0, 1.0, 0.0, 1.0]   # cos theta: upright, upright, sideways, upright
+    obs[:, 0] = [0.0, 0.6, 0.0, -0.1]  # cart x: centred, off, centred, centred
+    region = final_bonus.region_of(obs)
+    assert region.tolist() == [0, 1, 2, 0]
+    factors = {"A_q": np.array([0.2, 0.8, 0.5, 0.4]), "1 - A_d": np.array([0.5, 0.5, 0.1, 0.7]),
+               "B": np.array([0.1, 0.4, 0.05, 0.28])}
+    live = np.array([True, True, True, False])  # the last step is after the episode ended
+    out = final_bonus.by_region(factors, region, live)
+    assert out["rewarded"] == dict(share=pytest.approx(1 / 3), **{"A_q": 0.2, "1 - A_d": 0.5, "B": 0.1})
+    assert out["upright off the centre"]["A_q"] == 0.8 and out["below"]["B"] == 0.05
+    empty = final_bonus.by_region(factors, region, np.zeros(4, bool))
+    assert np.isnan(empty["rewarded"]["B"]) and empty["rewarded"]["share"] == 0.0
+    # A cartpole AGPO record without a detectors file is refused, by name.
+    record = tmp_path / "r.json"
+    record.write_text(json.dumps({"method": "agpo-iforest", "config": {"env": "cartpole_swingup_sparse"}}))
+    with pytest.raises(SystemExit):
+        final_bonus.main([str(record)])
+    assert "kept no final detectors" in capsys.readouterr().err
 
 
 def test_demo_likeness_splits_steps_by_the_sparse_reward(capsys):

@@ -163,6 +163,49 @@ def insert_visited(config, key, buffer: replay.RingBuffer, next_obs: jax.Array) 
     return replay.insert_reservoir(key_slots, buffer, rows)
 
 
+def make_factor_scores(config, demo_pairs: np.ndarray, obs_size: int):
+    """(state, obs, action, next_obs) -> (A_q(s'), 1 - A_d(s, a)), the two factors of B
+    under an AGPOState's detectors (or any object with its two detector fields)."""
+    detector = make_detector(config)
+    _, _, demo_input = demo_inputs(config, demo_pairs, obs_size)
+
+    def factor_scores(state, obs, action, next_obs):
+        quality = score_standardized(detector, state.quality_detector, next_obs)  # A_q(s')
+        anomaly = score_standardized(detector, state.demo_detector, demo_input(obs, action))  # A_d
+        return quality, 1.0 - anomaly
+
+    return factor_scores
+
+
+def save_detectors(path: str, state: AGPOState) -> None:
+    """A_d and A_q of `state` (with any leading program axes), without D_q, in an .npz: a
+    run's fitted detectors, to score states after it ended (`load_detectors`)."""
+    kept = (state.demo_detector, state.quality_detector)
+    leaves = jax.tree_util.tree_flatten_with_path(kept)[0]
+    np.savez(path, **{jax.tree_util.keystr(k): np.asarray(x) for k, x in leaves})
+
+
+def load_detectors(path: str, config, demo_pairs: np.ndarray, obs_size: int) -> AGPOState:
+    """What `save_detectors` wrote, as an AGPOState of the two detectors alone (buffer and
+    refits None, so that a program is picked with `jax.tree.map(lambda x: x[k], state)`). The
+    structure comes from `config`'s bonus; a file of another detector or size is refused."""
+    bonus = make_agpo_bonus(config, demo_pairs, obs_size)
+    shape = jax.eval_shape(bonus.init, jax.random.PRNGKey(0))
+    leaves, treedef = jax.tree_util.tree_flatten_with_path((shape.demo_detector,
+                                                             shape.quality_detector))
+    with np.load(path) as saved:
+        names = [jax.tree_util.keystr(k) for k, _ in leaves]
+        if set(names) != set(saved.files):
+            raise ValueError(f"{path} holds other detectors than a {config.agpo.detector} "
+                             f"bonus has")
+        arrays = [saved[name] for name in names]
+    for name, (_, leaf), array in zip(names, leaves, arrays):
+        if array.shape[array.ndim - leaf.ndim:] != leaf.shape:
+            raise ValueError(f"{path}: {name} is {array.shape}, the config's is {leaf.shape}")
+    demo, quality = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(a) for a in arrays])
+    return AGPOState(demo_detector=demo, quality_detector=quality, buffer=None, refits=None)
+
+
 def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
     """AGPO's bonus, with A_d and A_q from `config.agpo.detector`.
 
@@ -171,7 +214,7 @@ def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
     """
     detector = make_detector(config)
     calibrate = config.agpo.calibrate_scores
-    demo_rows, weight, demo_input = demo_inputs(config, demo_pairs, obs_size)
+    demo_rows, weight, _ = demo_inputs(config, demo_pairs, obs_size)
 
     def fit_quality(key, buffer):
         return fit_standardized(detector, key, buffer.data, buffer.mask, calibrate)
@@ -195,10 +238,11 @@ def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
             buffer = replay.init(config.agpo.buffer_size, obs_size)
         return state.replace(buffer=buffer, quality_detector=quality, refits=state.refits + 1)
 
+    factor_scores = make_factor_scores(config, demo_pairs, obs_size)
+
     def compute(state, obs, action, next_obs):
-        quality = score_standardized(detector, state.quality_detector, next_obs)  # A_q(s')
-        anomaly = score_standardized(detector, state.demo_detector, demo_input(obs, action))  # A_d
-        return quality * (1.0 - anomaly)  # Eq. (11)
+        quality, demo_like = factor_scores(state, obs, action, next_obs)
+        return quality * demo_like  # Eq. (11)
 
     def factors(key, state, batch):
         """Mean A_q(s') and 1 - A_d(s, a) on a sample of the rollout, as it was scored, and,
@@ -206,9 +250,8 @@ def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:
         which factor makes B pay less (or more) in a sparse task's reward region."""
         flat = flatten(batch)
         rows = jax.random.randint(key, (DIAGNOSTIC_ROWS,), 0, flat.obs.shape[0])
-        quality = score_standardized(detector, state.quality_detector, flat.next_obs[rows])
-        demo_like = 1.0 - score_standardized(detector, state.demo_detector,
-                                             demo_input(flat.obs[rows], flat.action[rows]))
+        quality, demo_like = factor_scores(state, flat.obs[rows], flat.action[rows],
+                                           flat.next_obs[rows])
         metrics = {"agpo/quality_mean": quality.mean(), "agpo/demo_likeness_mean": demo_like.mean()}
         if flat.reward is not None:
             metrics.update(where_rewarded("agpo/quality", quality, flat.reward[rows]))
