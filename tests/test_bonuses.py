@@ -218,6 +218,31 @@ def test_reservoir_keeps_a_uniform_sample_of_everything_offered():
     assert kept.min() < 10 and abs(kept.mean() - 24.5) < 5
 
 
+def test_reservoir_rows_of_one_call_never_share_a_slot():
+    """Rows of one offer that draw the same slot: only the last is written there (as
+    Algorithm R, one row after another, leaves it), so the scatter has no repeated index,
+    whose outcome a GPU leaves to chance."""
+    from agpo_jax.bonuses import replay
+    full = replay.insert(replay.init(64, 1), jnp.zeros((64, 1)))
+    full = full.replace(head=jnp.asarray(64, jnp.int32))
+    k = 512  # far more rows than slots: many draw the same one
+    slots = np.asarray(replay.reservoir_slots(jax.random.PRNGKey(0), full, k))
+    kept = slots[slots < 64]
+    assert len(kept) == len(set(kept.tolist())) and len(kept) > 20
+    # the same draws without the rule: repeats, each slot kept by the last row drawing it
+    capacity, offered = 64, 64 + np.arange(k)
+    raw = np.asarray(jax.random.randint(jax.random.PRNGKey(0), (k,), 0, jnp.asarray(offered) + 1))
+    raw = np.where(raw < capacity, raw, capacity)
+    assert len(raw[raw < 64]) > len(kept)
+    for s in set(kept.tolist()):
+        assert np.flatnonzero(slots == s)[0] == np.flatnonzero(raw == s)[-1]
+    rows = jnp.arange(1.0, k + 1.0)[:, None]
+    written = np.asarray(replay.insert_reservoir(jax.random.PRNGKey(0), full, rows).data[:, 0])
+    for s in range(64):
+        hits = np.flatnonzero(raw == s)
+        assert written[s] == (hits[-1] + 1.0 if len(hits) else 0.0)
+
+
 def test_agpo_ablation_switches(demos):
     from agpo_jax.bonuses.agpo import make_detector, score_standardized
     base = dict(n_trees=25, buffer_size=1024, buffer_insert=64)

@@ -180,9 +180,9 @@ def make_factor_scores(config, demo_pairs: np.ndarray, obs_size: int):
 def save_detectors(path: str, state: AGPOState) -> None:
     """A_d and A_q of `state` (with any leading program axes), without D_q, in an .npz: a
     run's fitted detectors, to score states after it ended (`load_detectors`)."""
-    kept = (state.demo_detector, state.quality_detector)
+    kept = {"demo_detector": state.demo_detector, "quality_detector": state.quality_detector}
     leaves = jax.tree_util.tree_flatten_with_path(kept)[0]
-    np.savez(path, **{jax.tree_util.keystr(k): np.asarray(x) for k, x in leaves})
+    np.savez_compressed(path, **{jax.tree_util.keystr(k): np.asarray(x) for k, x in leaves})
 
 
 def load_detectors(path: str, config, demo_pairs: np.ndarray, obs_size: int) -> AGPOState:
@@ -191,8 +191,8 @@ def load_detectors(path: str, config, demo_pairs: np.ndarray, obs_size: int) -> 
     structure comes from `config`'s bonus; a file of another detector or size is refused."""
     bonus = make_agpo_bonus(config, demo_pairs, obs_size)
     shape = jax.eval_shape(bonus.init, jax.random.PRNGKey(0))
-    leaves, treedef = jax.tree_util.tree_flatten_with_path((shape.demo_detector,
-                                                             shape.quality_detector))
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(
+        {"demo_detector": shape.demo_detector, "quality_detector": shape.quality_detector})
     with np.load(path) as saved:
         names = [jax.tree_util.keystr(k) for k, _ in leaves]
         if set(names) != set(saved.files):
@@ -202,8 +202,8 @@ def load_detectors(path: str, config, demo_pairs: np.ndarray, obs_size: int) -> 
     for name, (_, leaf), array in zip(names, leaves, arrays):
         if array.shape[array.ndim - leaf.ndim:] != leaf.shape:
             raise ValueError(f"{path}: {name} is {array.shape}, the config's is {leaf.shape}")
-    demo, quality = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(a) for a in arrays])
-    return AGPOState(demo_detector=demo, quality_detector=quality, buffer=None, refits=None)
+    kept = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(a) for a in arrays])
+    return AGPOState(**kept, buffer=None, refits=None)
 
 
 def make_agpo_bonus(config, demo_pairs: np.ndarray, obs_size: int) -> Bonus:

@@ -43,15 +43,25 @@ def insert_sample(key: jax.Array, buffer: RingBuffer, rows: jax.Array, k: int) -
     return insert(buffer, rows[jax.random.randint(key, (k,), 0, rows.shape[0])])
 
 
-def insert_reservoir(key: jax.Array, buffer: RingBuffer, rows: jax.Array) -> RingBuffer:
-    """Offers rows [k, dim]: row n of all offered is kept with probability capacity / (n + 1),
-    in place of a uniformly chosen kept row. Two rows of one call drawing the same slot
-    leave the later one."""
+def reservoir_slots(key: jax.Array, buffer: RingBuffer, k: int) -> jax.Array:
+    """Where each of k offered rows goes [k]: row n of all offered is kept with probability
+    capacity / (n + 1), in place of a uniformly chosen kept row; `capacity` means dropped.
+    Of rows drawing the same slot only the last keeps it, so no two kept rows share a slot:
+    a scatter with repeated indices leaves an unspecified one of them (on a GPU, a different
+    one from run to run), which would make runs irreproducible."""
     capacity = buffer.data.shape[0]
-    offered = buffer.head + jnp.arange(rows.shape[0])
+    offered = buffer.head + jnp.arange(k)
     slot = jnp.where(offered < capacity, offered,
                      jax.random.randint(key, offered.shape, 0, offered + 1))
-    slot = jnp.where(slot < capacity, slot, capacity)  # capacity: dropped
+    slot = jnp.where(slot < capacity, slot, capacity)
+    last = jnp.full(capacity + 1, -1, jnp.int32).at[slot].max(jnp.arange(k, dtype=jnp.int32))
+    return jnp.where(last[slot] == jnp.arange(k), slot, capacity)
+
+
+def insert_reservoir(key: jax.Array, buffer: RingBuffer, rows: jax.Array) -> RingBuffer:
+    """Offers rows [k, dim] to the reservoir (`reservoir_slots`)."""
+    capacity = buffer.data.shape[0]
+    slot = reservoir_slots(key, buffer, rows.shape[0])
     return RingBuffer(buffer.data.at[slot].set(rows, mode="drop"),
                       jnp.minimum(buffer.count + rows.shape[0], capacity),
                       buffer.head + rows.shape[0])
