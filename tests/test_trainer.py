@@ -343,17 +343,16 @@ def test_the_bonus_is_read_apart_on_rewarded_and_unrewarded_steps():
                                                             "bonus/off_rewarded_steps"}
 
 
-@pytest.mark.parametrize("size", [
-    "small", pytest.param("gpu", marks=pytest.mark.gpu)])
-def test_an_agpo_run_repeats_bit_for_bit_once_its_reservoir_is_full(size):
-    """The same key and config train the same run, also once D_q is full and offered rows
-    draw repeated slots (where a scatter with repeated indices would leave a GPU's choice).
-    The `gpu` case offers thousands of rows a refit, as the MuJoCo presets do."""
+@pytest.mark.gpu
+def test_an_agpo_run_repeats_bit_for_bit_once_its_reservoir_is_full():
+    """The same key and config train the same run, also once D_q is full and the rows
+    offered draw repeated slots (a scatter with repeated indices would leave the GPU's
+    choice): thousands of rows a refit, as the MuJoCo presets offer. (On a CPU the resumed
+    runs of test_reliability.py compare runs bit for bit.)"""
     from agpo_jax.methods import build
-    sizes = dict(small=dict(buffer_size=64, buffer_insert=64),
-                 gpu=dict(num_envs=256, batch_size=256, buffer_size=2048, buffer_insert=2048))
-    config = small_config(env="maze", method="agpo", n_trees=5, refit_every=1,
-                          total_steps=10 * 640 if size == "small" else 20 * 10_240, **sizes[size])
+    config = small_config(env="maze", method="agpo", n_trees=5, refit_every=1, num_envs=256,
+                          batch_size=256, buffer_size=2048, buffer_insert=2048,
+                          total_steps=20 * 10_240)
     train = jax.jit(build(config).train)
     runs = [train(jax.random.PRNGKey(3), config.hparams()) for _ in range(2)]
     assert int(runs[0][0].bonus_state.buffer.head) > 4 * config.agpo.buffer_size
