@@ -753,6 +753,36 @@ def test_final_bonus_splits_cartpole_steps_into_three_regions(tmp_path, capsys):
     assert "kept no final detectors" in capsys.readouterr().err
 
 
+def test_centring_tells_a_centred_balance_from_one_off_the_centre(tmp_path, capsys):
+    """centring.py's outcome of one start, from made-up observations over its last half:
+    in the reward's region, upright at the band's edge, or fallen; and its input checks."""
+    sys.path.insert(0, os.path.join(ROOT, "experiments", "analysis"))
+    import numpy as np
+    import centring
+
+    steps = 100
+    obs = np.zeros((steps + 1, 5))
+    obs[:, 1] = 1.0                                   # upright throughout
+    obs[:, 0] = np.linspace(1.0, 0.1, steps + 1)      # carried into the band by step ~80
+    assert centring.outcome(obs)["outcome"] == "holds off the centre"  # in it on < half
+    obs[:, 0] = np.where(np.arange(steps + 1) < 40, 1.0, 0.1)
+    row = centring.outcome(obs)
+    assert row["outcome"] == "centres" and row["rewarded"] == 1.0
+    assert row["cart"] == pytest.approx(0.1)
+    obs[:, 0] = 0.26                                  # at the edge of the band: no reward
+    assert centring.outcome(obs)["outcome"] == "holds off the centre"
+    obs[:, 1] = -1.0                                  # hanging
+    assert centring.outcome(obs) == dict(rewarded=0.0, upright=0.0, cart=pytest.approx(0.26),
+                                         outcome="drops")
+    maze = tmp_path / "maze_policies.npz"
+    np.savez(maze, header=np.array(json.dumps({"env": "maze", "sources": [{}]})))
+    for argv, error in (([str(maze)], "this reads cartpole only"),
+                        ([str(maze), "--starts", "1,x"], "comma-separated numbers")):
+        with pytest.raises(SystemExit):
+            centring.main(argv)
+        assert error in capsys.readouterr().err
+
+
 def test_demo_likeness_splits_steps_by_the_sparse_reward(capsys):
     """demo_likeness.py on made-up steps and demos, and A_d fitted from an AGPO record's
     config (the maze's, which fits in a second)."""

@@ -80,17 +80,14 @@ def pattern(row: Dict[str, float]) -> str:
     return "stays below" if row["upright"] == 0 else "touches the top"
 
 
-def play(path: str, episodes: int, sample: bool, seed: int, with_actions: bool = False):
-    """Every policy of the file plays `episodes` episodes, all in one compiled rollout: the
-    policies' parameters are stacked and each maps its own block of the envs. Returns the
-    header, returns [P, E], observations [T + 1, P, E, obs], alive [T + 1, P, E] and, with
-    `with_actions` and mean actions, the action at each observation [T + 1, P, E, act]
-    (else None)."""
+def stacked_policy(path: str, per_policy: int):
+    """(header, count, policy) for every policy of the file in one function: their
+    parameters are stacked, and policy(obs [count * per_policy, ...], key=None) lets each
+    act on its own block of `per_policy` rows (mean actions, or drawn with a key)."""
     import jax
     import jax.numpy as jnp
 
     from agpo_jax.demos import policies
-    from agpo_jax.play import rollout
 
     header = policies.read_header(path)
     count = len(header["sources"])
@@ -99,11 +96,24 @@ def play(path: str, episodes: int, sample: bool, seed: int, with_actions: bool =
     act = jax.vmap(policies.policy_act(header))
 
     def policy(obs, key=None):
-        blocks = obs.reshape((count, episodes) + obs.shape[1:])
+        blocks = obs.reshape((count, per_policy) + obs.shape[1:])
         acted = (act(stacked, blocks) if key is None
                  else act(stacked, blocks, jax.random.split(key, count)))
-        return acted.reshape((count * episodes,) + acted.shape[2:])
+        return acted.reshape((count * per_policy,) + acted.shape[2:])
 
+    return header, count, policy
+
+
+def play(path: str, episodes: int, sample: bool, seed: int, with_actions: bool = False):
+    """Every policy of the file plays `episodes` episodes, all in one compiled rollout (each
+    policy on its own block of the envs). Returns the header, returns [P, E], observations
+    [T + 1, P, E, obs], alive [T + 1, P, E] and, with `with_actions` and mean actions, the
+    action at each observation [T + 1, P, E, act] (else None)."""
+    import jax
+
+    from agpo_jax.play import rollout
+
+    header, count, policy = stacked_policy(path, episodes)
     returns, observations, alive = rollout(header["env"], policy, count * episodes,
                                            jax.random.PRNGKey(seed), sample=sample)
     actions = (np.asarray(jax.jit(jax.vmap(policy))(observations))
