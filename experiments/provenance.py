@@ -8,19 +8,33 @@ import subprocess
 
 
 def commit() -> str:
-    """The commit under test: $AGPO_COMMIT when set, else the checkout's short hash.
+    """The commit under test: $AGPO_COMMIT when set, else the checkout's short hash, with
+    "+dirty" when Python files differ from it (changed or not yet committed), so that a
+    record made from uncommitted code does not name a commit that lacks it.
 
     The variable wins because a copy of the tree on another machine may hold a stale .git,
     which names another commit than the one whose files it holds."""
     named = os.environ.get("AGPO_COMMIT", "").strip()
     if named:
         return named
+    here = os.path.dirname(os.path.abspath(__file__))
+    found = _git(here, "rev-parse", "--short", "HEAD").strip()
+    if not found:
+        return "unknown"
+    return found + ("+dirty" if code_changed(here) else "")
+
+
+def code_changed(folder: str) -> bool:
+    """Whether the checkout holding `folder` has .py files changed or untracked."""
+    lines = _git(folder, "status", "--porcelain", "--untracked-files=all").splitlines()
+    return any(line[3:].strip('"').endswith(".py") for line in lines)
+
+
+def _git(folder: str, *args) -> str:
     try:
-        found = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                               text=True, cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip()
+        return subprocess.run(["git", *args], capture_output=True, text=True, cwd=folder).stdout
     except OSError:
-        found = ""
-    return found or "unknown"
+        return ""
 
 
 def write_json(path: str, record) -> None:

@@ -401,7 +401,27 @@ def test_provenance_prefers_the_named_commit(monkeypatch):
     monkeypatch.delenv("AGPO_COMMIT")
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                           cwd=ROOT).stdout.strip()
-    assert provenance.commit() == (head or "unknown")
+    dirty = "+dirty" if head and provenance.code_changed(ROOT) else ""
+    assert provenance.commit() == (head + dirty if head else "unknown")
+
+
+def test_provenance_says_when_python_files_differ_from_the_commit(tmp_path):
+    import provenance
+    git = lambda *a: subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *a],
+                                    cwd=tmp_path, capture_output=True, check=True)
+    git("init", "-q")
+    (tmp_path / "a.py").write_text("x = 1\n")
+    (tmp_path / "r.json").write_text("{}")
+    git("add", "."), git("commit", "-qm", "c")
+    assert not provenance.code_changed(str(tmp_path))
+    (tmp_path / "r.json").write_text("{\"n\": 1}")  # a results file changing is no code change
+    assert not provenance.code_changed(str(tmp_path))
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "new.py").write_text("y = 2\n")  # not yet committed
+    assert provenance.code_changed(str(tmp_path))
+    git("add", "."), git("commit", "-qm", "d")
+    (tmp_path / "a.py").write_text("x = 2\n")
+    assert provenance.code_changed(str(tmp_path))
 
 
 def test_brax_reference_passes_brax_arguments_it_takes(monkeypatch, tmp_path):
