@@ -32,7 +32,8 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "experiments"))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from motion import CART_BAND, COS, COS_BAND, X, labels, stacked_policy  # noqa: E402
+from motion import (CART_BAND, COS, COS_BAND, X, check_cartpole_files, labels,  # noqa: E402
+                    stacked_policy)
 
 OUTCOMES = ("centres", "holds off the centre", "drops")
 
@@ -125,13 +126,7 @@ def main(argv=None) -> List[Dict]:
         parser.error(f"--starts takes comma-separated numbers, not {args.starts!r}")
     if args.steps < 2:
         parser.error("--steps must be at least 2")
-    from agpo_jax.demos import policies
-    for path in args.files:
-        if not os.path.exists(path):
-            parser.error(f"{path} does not exist")
-        env = policies.read_header(path)["env"]
-        if not env.startswith("cartpole"):
-            parser.error(f"{path} holds {env} policies; this reads cartpole only")
+    check_cartpole_files(parser, args.files)
     rows = [row for path in args.files for row in measure(path, positions, args.steps)]
     print(summary(rows))
     if args.json:

@@ -112,6 +112,19 @@ def table(rows: List[Dict]) -> str:
     return "\n".join(lines)
 
 
+def read_agpo_cartpole_record(parser, path: str) -> dict:
+    """An AGPO cell's fig5 record on a cartpole task, or one parser error saying what it is."""
+    if not os.path.exists(path):
+        parser.error(f"{path} does not exist")
+    with open(path) as f:
+        record = json.load(f)
+    if not str(record.get("method", "")).startswith("agpo"):
+        parser.error(f"{path} is a {record.get('method')} cell; give an AGPO cell's record")
+    if not record["config"]["env"].startswith("cartpole"):
+        parser.error(f"{path} is on {record['config']['env']}; this reads cartpole only")
+    return record
+
+
 def main(argv=None) -> List[Dict]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("record", help="an AGPO cell's fig5 record (.json) on a cartpole task")
@@ -122,16 +135,11 @@ def main(argv=None) -> List[Dict]:
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error("--episodes must be at least 1")
-    for path in [args.record] + args.files:
+    for path in args.files:
         if not os.path.exists(path):
             parser.error(f"{path} does not exist")
-    with open(args.record) as f:
-        record = json.load(f)
+    record = read_agpo_cartpole_record(parser, args.record)
     from agpo_jax.demos import policies
-    if not str(record.get("method", "")).startswith("agpo"):
-        parser.error(f"{args.record} is a {record.get('method')} cell; give an AGPO cell's record")
-    if not record["config"]["env"].startswith("cartpole"):
-        parser.error(f"{args.record} is on {record['config']['env']}; this reads cartpole only")
     # a record made before fig5 kept final policies has none of its own
     own = [os.path.join(os.path.dirname(args.record), record["policies"])] if record.get("policies") else []
     config, demos, likeness = demo_detector(record)

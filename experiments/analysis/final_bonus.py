@@ -33,6 +33,7 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "experiments"))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+from demo_likeness import read_agpo_cartpole_record  # noqa: E402
 from motion import CART_BAND, COS, COS_BAND, X, play  # noqa: E402
 
 REGIONS = ("rewarded", "upright off the centre", "below")
@@ -126,14 +127,7 @@ def main(argv=None) -> Dict:
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error("--episodes must be at least 1")
-    if not os.path.exists(args.record):
-        parser.error(f"{args.record} does not exist")
-    with open(args.record) as f:
-        record = json.load(f)
-    if not str(record.get("method", "")).startswith("agpo"):
-        parser.error(f"{args.record} is a {record.get('method')} cell; give an AGPO cell's record")
-    if not record["config"]["env"].startswith("cartpole"):
-        parser.error(f"{args.record} is on {record['config']['env']}; this reads cartpole only")
+    record = read_agpo_cartpole_record(parser, args.record)
     if not record.get("detectors"):
         parser.error(f"{args.record} kept no final detectors (fig5 writes them as "
                      f"<cell>_detectors.npz); run the cell again to keep them")

@@ -172,6 +172,17 @@ def summary(rows: List[Dict]) -> str:
     return "\n".join(out)
 
 
+def check_cartpole_files(parser, paths, what: str = "cartpole") -> None:
+    """One parser error, before anything compiles, for a missing file or one of another task."""
+    from agpo_jax.demos import policies
+    for path in paths:
+        if not os.path.exists(path):
+            parser.error(f"{path} does not exist")
+        env = policies.read_header(path)["env"]
+        if not env.startswith("cartpole"):
+            parser.error(f"{path} holds {env} policies; this reads {what} only")
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("files", nargs="+", help="policy files (.npz)")
@@ -180,13 +191,7 @@ def main(argv=None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", default=None, metavar="FILE", help="write the rows here too")
     args = parser.parse_args(argv)
-    from agpo_jax.demos import policies
-    for path in args.files:
-        if not os.path.exists(path):
-            parser.error(f"{path} does not exist")
-        env = policies.read_header(path)["env"]
-        if not env.startswith("cartpole"):
-            parser.error(f"{path} holds {env} policies; this reads cartpole motion only")
+    check_cartpole_files(parser, args.files, "cartpole motion")
     if args.episodes < 1:
         parser.error("--episodes must be at least 1")
     rows = [row for path in args.files
