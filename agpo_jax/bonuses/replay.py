@@ -47,8 +47,8 @@ def reservoir_slots(key: jax.Array, buffer: RingBuffer, k: int) -> jax.Array:
     """Where each of k offered rows goes [k]: row n of all offered is kept with probability
     capacity / (n + 1), in place of a uniformly chosen kept row; `capacity` means dropped.
     Of rows drawing the same slot only the last keeps it, so no two kept rows share a slot:
-    a scatter with repeated indices leaves an unspecified one of them (on a GPU, a different
-    one from run to run), which would make runs irreproducible."""
+    a scatter with repeated indices leaves an unspecified one of them, which a GPU need not
+    pick the same way in two runs."""
     capacity = buffer.data.shape[0]
     offered = buffer.head + jnp.arange(k)
     slot = jnp.where(offered < capacity, offered,
