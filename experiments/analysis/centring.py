@@ -1,11 +1,12 @@
 """Whether kept cartpole policies bring a pole balanced off the centre back to it.
 
     python experiments/analysis/centring.py POLICY_FILES ... [--starts=-1,-0.5,0.5,1] \\
-        [--steps 500] [--json OUT]
+        [--steps 500] [--sample] [--json OUT]
 
 Every policy of each file (fig5's `<cell>_policies.npz`, make_demos' sources) starts with
 the pole upright and at rest and the cart at rest at each of `--starts` (metres from the
-centre), and acts with its mean action for `--steps` steps. The sparse swing-up pays only
+centre), and acts with its mean action (`--sample`: actions drawn, as in training) for
+`--steps` steps. The sparse swing-up pays only
 while the cart is within 0.25 of the centre, so a policy that has learned it carries a
 balanced pole into that band; one that has learned to balance alone keeps it where it
 starts. Per policy and start, over the last half of the steps: the share in the reward's
@@ -58,8 +59,9 @@ def balanced_starts(env, positions: np.ndarray):
     return from_backend(jax.vmap(place)(states.physics, jnp.asarray(positions, jnp.float32)))
 
 
-def run(path: str, positions: np.ndarray, steps: int) -> np.ndarray:
-    """Observations [steps + 1, policies, starts, obs] of every policy from every start."""
+def run(path: str, positions: np.ndarray, steps: int, sample: bool = False) -> np.ndarray:
+    """Observations [steps + 1, policies, starts, obs] of every policy from every start
+    (mean actions, or with `sample` actions drawn as the training rollouts draw them)."""
     import jax
 
     from agpo_jax import envs
@@ -70,10 +72,12 @@ def run(path: str, positions: np.ndarray, steps: int) -> np.ndarray:
 
     @jax.jit
     def play(state):
-        def step(state, _):
-            state = jax.vmap(env.step)(state, policy(state.obs))
+        def step(state, key):
+            action = policy(state.obs, key) if sample else policy(state.obs)
+            state = jax.vmap(env.step)(state, action)
             return state, state.obs
-        return jax.lax.scan(step, state, None, length=steps)[1]
+        keys = jax.random.split(jax.random.PRNGKey(1), steps)
+        return jax.lax.scan(step, state, keys)[1]
 
     path_obs = np.concatenate([np.asarray(start.obs)[None], np.asarray(play(start))])
     return path_obs.reshape((steps + 1, count, len(positions), -1))
@@ -91,10 +95,10 @@ def outcome(observations: np.ndarray) -> Dict:
     return row
 
 
-def measure(path: str, positions: np.ndarray, steps: int) -> List[Dict]:
+def measure(path: str, positions: np.ndarray, steps: int, sample: bool = False) -> List[Dict]:
     from agpo_jax.demos import policies
     names = [s.get("name", str(k + 1)) for k, s in enumerate(policies.read_header(path)["sources"])]
-    observations = run(path, positions, steps)
+    observations = run(path, positions, steps, sample)
     return [dict(file=path, policy=k + 1, name=names[k], start=float(x),
                  **outcome(observations[:, k, j]))
             for k in range(observations.shape[1]) for j, x in enumerate(positions)]
@@ -118,6 +122,7 @@ def main(argv=None) -> List[Dict]:
     parser.add_argument("--starts", default="-1,-0.5,0.5,1",
                         help="cart positions to start from, comma-separated (metres)")
     parser.add_argument("--steps", type=int, default=500)
+    parser.add_argument("--sample", action="store_true", help="drawn actions, as in training")
     parser.add_argument("--json", default=None, metavar="FILE", help="write the rows here too")
     args = parser.parse_args(argv)
     try:
@@ -127,12 +132,14 @@ def main(argv=None) -> List[Dict]:
     if args.steps < 2:
         parser.error("--steps must be at least 2")
     check_cartpole_files(parser, args.files)
-    rows = [row for path in args.files for row in measure(path, positions, args.steps)]
+    rows = [row for path in args.files
+            for row in measure(path, positions, args.steps, args.sample)]
     print(summary(rows))
     if args.json:
         from provenance import cpu_provenance, write_json
         write_json(args.json, {**cpu_provenance("experiments/analysis/centring.py", argv),
-                               "starts": positions.tolist(), "steps": args.steps, "rows": rows})
+                               "starts": positions.tolist(), "steps": args.steps,
+                               "sample": args.sample, "rows": rows})
     return rows
 
 
