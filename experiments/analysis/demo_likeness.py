@@ -37,7 +37,8 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "experiments"))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from motion import CART_BAND, COS, COS_BAND, X, play  # noqa: E402
+from motion import (CART_BAND, COS, COS_BAND, X, add_playback_arguments,  # noqa: E402
+                    parse_playback, play)
 
 
 def in_reward_region(observations: np.ndarray) -> np.ndarray:
@@ -129,12 +130,8 @@ def main(argv=None) -> List[Dict]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("record", help="an AGPO cell's fig5 record (.json) on a cartpole task")
     parser.add_argument("files", nargs="*", help="more policy files (.npz) to score")
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--json", default=None, metavar="FILE", help="write the rows here too")
-    args = parser.parse_args(argv)
-    if args.episodes < 1:
-        parser.error("--episodes must be at least 1")
+    add_playback_arguments(parser)
+    args = parse_playback(parser, argv)
     for path in args.files:
         if not os.path.exists(path):
             parser.error(f"{path} does not exist")

@@ -34,7 +34,8 @@ sys.path.insert(0, os.path.join(ROOT, "experiments"))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from demo_likeness import read_agpo_cartpole_record  # noqa: E402
-from motion import CART_BAND, COS, COS_BAND, X, play  # noqa: E402
+from motion import (CART_BAND, COS, COS_BAND, X, add_playback_arguments,  # noqa: E402
+                    parse_playback, play)
 
 REGIONS = ("rewarded", "upright off the centre", "below")
 FACTORS = ("A_q", "1 - A_d", "B")
@@ -121,12 +122,8 @@ def table(result: Dict) -> str:
 def main(argv=None) -> Dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("record", help="an AGPO cell's fig5 record (.json) on a cartpole task")
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--json", default=None, metavar="FILE", help="write the rows here too")
-    args = parser.parse_args(argv)
-    if args.episodes < 1:
-        parser.error("--episodes must be at least 1")
+    add_playback_arguments(parser)
+    args = parse_playback(parser, argv)
     record = read_agpo_cartpole_record(parser, args.record)
     if not record.get("detectors"):
         parser.error(f"{args.record} kept no final detectors (fig5 writes them as "

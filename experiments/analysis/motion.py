@@ -172,6 +172,21 @@ def summary(rows: List[Dict]) -> str:
     return "\n".join(out)
 
 
+def add_playback_arguments(parser) -> None:
+    """--episodes, --seed and --json, as the cartpole playback scripts take them."""
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--json", default=None, metavar="FILE", help="write the rows here too")
+
+
+def parse_playback(parser, argv):
+    """parse_args, then one parser error for an episode count below 1."""
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error("--episodes must be at least 1")
+    return args
+
+
 def check_cartpole_files(parser, paths, what: str = "cartpole") -> None:
     """One parser error, before anything compiles, for a missing file or one of another task."""
     from agpo_jax.demos import policies
@@ -186,14 +201,10 @@ def check_cartpole_files(parser, paths, what: str = "cartpole") -> None:
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("files", nargs="+", help="policy files (.npz)")
-    parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--sample", action="store_true", help="drawn actions, as in training")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--json", default=None, metavar="FILE", help="write the rows here too")
-    args = parser.parse_args(argv)
+    add_playback_arguments(parser)
+    args = parse_playback(parser, argv)
     check_cartpole_files(parser, args.files, "cartpole motion")
-    if args.episodes < 1:
-        parser.error("--episodes must be at least 1")
     rows = [row for path in args.files
             for row in measure(path, args.episodes, args.sample, args.seed)]
     print(table(rows))
