@@ -7,10 +7,10 @@ import os
 import subprocess
 
 
-def commit() -> str:
-    """The commit under test: $AGPO_COMMIT when set, else the checkout's short hash, with
-    "+dirty" when Python files differ from it (changed or not yet committed), so that a
-    record made from uncommitted code does not name a commit that lacks it.
+def read_commit() -> str:
+    """The commit of the checkout now: $AGPO_COMMIT when set, else the checkout's short
+    hash, with "+dirty" when Python files differ from it (changed or not yet committed), so
+    that a record made from uncommitted code does not name a commit that lacks it.
 
     The variable wins because a copy of the tree on another machine may hold a stale .git,
     which names another commit than the one whose files it holds."""
@@ -24,6 +24,13 @@ def commit() -> str:
     return found + ("+dirty" if code_changed(here) else "")
 
 
+def commit() -> str:
+    """The commit this process started from (read_commit when provenance was first
+    imported): a record is written at a run's end, and code edited or committed while it
+    ran must not be named as the code it ran."""
+    return _AT_START
+
+
 def code_changed(folder: str) -> bool:
     """Whether the checkout holding `folder` has .py files changed or untracked."""
     lines = _git(folder, "status", "--porcelain", "--untracked-files=all").splitlines()
@@ -35,6 +42,9 @@ def _git(folder: str, *args) -> str:
         return subprocess.run(["git", *args], capture_output=True, text=True, cwd=folder).stdout
     except OSError:
         return ""
+
+
+_AT_START = read_commit()
 
 
 def write_json(path: str, record) -> None:

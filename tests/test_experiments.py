@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 
@@ -397,12 +398,32 @@ def test_reload_check_reproduces_the_shipped_cartpole_sources(tmp_path):
 def test_provenance_prefers_the_named_commit(monkeypatch):
     import provenance
     monkeypatch.setenv("AGPO_COMMIT", "abc1234")
-    assert provenance.commit() == "abc1234"  # the device's copy may hold a stale .git
+    assert provenance.read_commit() == "abc1234"  # the device's copy may hold a stale .git
     monkeypatch.delenv("AGPO_COMMIT")
     head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
                           cwd=ROOT).stdout.strip()
     dirty = "+dirty" if head and provenance.code_changed(ROOT) else ""
-    assert provenance.commit() == (head + dirty if head else "unknown")
+    assert provenance.read_commit() == (head + dirty if head else "unknown")
+
+
+def test_a_record_names_the_commit_its_process_started_from(tmp_path):
+    """Code edited, then committed, while a run goes on does not change the commit its
+    record names at the end."""
+    git = lambda *a: subprocess.run(["git", "-c", "user.name=t", "-c", "user.email=t@t", *a],
+                                    cwd=tmp_path, capture_output=True, text=True, check=True).stdout
+    shutil.copy(os.path.join(ROOT, "experiments", "provenance.py"), tmp_path)
+    git("init", "-q"), git("add", "."), git("commit", "-qm", "c")
+    started = git("rev-parse", "--short", "HEAD").strip()
+    run = ("import subprocess, provenance\n"
+           "open('later.py', 'w').write('z = 3')\n"
+           "g = ['git', '-c', 'user.name=t', '-c', 'user.email=t@t']\n"
+           "subprocess.run(g + ['add', '.'], check=True)\n"
+           "subprocess.run(g + ['commit', '-qm', 'd'], check=True)\n"
+           "print(provenance.commit(), provenance.read_commit())\n")
+    env = {k: v for k, v in os.environ.items() if k != "AGPO_COMMIT"}
+    out = subprocess.run([sys.executable, "-c", run], cwd=tmp_path, env=env, capture_output=True,
+                         text=True, check=True).stdout.split()
+    assert out == [started, git("rev-parse", "--short", "HEAD").strip()] and out[0] != out[1]
 
 
 def test_provenance_says_when_python_files_differ_from_the_commit(tmp_path):

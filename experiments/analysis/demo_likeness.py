@@ -37,6 +37,9 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "experiments"))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+# imported first, so that a record names the commit its run started from
+from provenance import cpu_provenance, write_json  # noqa: E402
+
 from motion import (CART_BAND, COS, COS_BAND, X, add_playback_arguments,  # noqa: E402
                     parse_playback, play)
 
@@ -151,7 +154,6 @@ def main(argv=None) -> List[Dict]:
           f"the demos of {record['demos']['file']}")
     print(table(rows))
     if args.json:
-        from provenance import cpu_provenance, write_json
         write_json(args.json, {
             **cpu_provenance("experiments/analysis/demo_likeness.py", argv),
             "record": args.record, "detector": config.agpo.detector, "demos": record["demos"],

@@ -33,6 +33,9 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "experiments"))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
+# imported first, so that a record names the commit its run started from
+from provenance import cpu_provenance, write_json  # noqa: E402
+
 from demo_likeness import read_agpo_cartpole_record  # noqa: E402
 from motion import (CART_BAND, COS, COS_BAND, X, add_playback_arguments,  # noqa: E402
                     parse_playback, play)
@@ -131,7 +134,6 @@ def main(argv=None) -> Dict:
     result = measure(args.record, args.episodes, args.seed)
     print(table(result))
     if args.json:
-        from provenance import cpu_provenance, write_json
         write_json(args.json, {**cpu_provenance("experiments/analysis/final_bonus.py", argv),
                                "record": args.record, "episodes": args.episodes,
                                "seed": args.seed, **result})

@@ -37,6 +37,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "experiments"))
 
+# imported first, so that a record names the commit its run started from
+from provenance import cpu_provenance, write_json  # noqa: E402
+
 COS_BAND = 0.995   # Playground's _ANGLE_COSINE_RANGE lower end
 CART_BAND = 0.25   # Playground's _CART_RANGE half-width
 HOLD = 100         # steps: a stay this long is a balance (a tenth of an episode)
@@ -210,7 +213,6 @@ def main(argv=None) -> None:
     print(table(rows))
     print(summary(rows))
     if args.json:
-        from provenance import cpu_provenance, write_json
         write_json(args.json, {
             **cpu_provenance("experiments/analysis/motion.py", argv),
             "sample": args.sample, "episodes": args.episodes, "seed": args.seed, "rows": rows})
