@@ -33,9 +33,7 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "experiments"))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-# imported first, so that a record names the commit its run started from
 from provenance import cpu_provenance, write_json  # noqa: E402
-
 from motion import (CART_BAND, COS, COS_BAND, X, check_cartpole_files, labels,  # noqa: E402
                     stacked_policy)
 

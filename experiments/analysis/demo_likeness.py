@@ -37,11 +37,9 @@ sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "experiments"))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-# imported first, so that a record names the commit its run started from
 from provenance import cpu_provenance, write_json  # noqa: E402
-
 from motion import (CART_BAND, COS, COS_BAND, X, add_playback_arguments,  # noqa: E402
-                    parse_playback, play)
+                    check_cartpole_files, parse_playback, play)
 
 
 def in_reward_region(observations: np.ndarray) -> np.ndarray:
@@ -135,9 +133,7 @@ def main(argv=None) -> List[Dict]:
     parser.add_argument("files", nargs="*", help="more policy files (.npz) to score")
     add_playback_arguments(parser)
     args = parse_playback(parser, argv)
-    for path in args.files:
-        if not os.path.exists(path):
-            parser.error(f"{path} does not exist")
+    check_cartpole_files(parser, args.files)
     record = read_agpo_cartpole_record(parser, args.record)
     from agpo_jax.demos import policies
     # a record made before fig5 kept final policies has none of its own

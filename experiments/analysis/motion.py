@@ -37,7 +37,6 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "experiments"))
 
-# imported first, so that a record names the commit its run started from
 from provenance import cpu_provenance, write_json  # noqa: E402
 
 COS_BAND = 0.995   # Playground's _ANGLE_COSINE_RANGE lower end
