@@ -115,6 +115,18 @@ PRESETS["hopper"] = dict(SOURCES["hopper"], **PUREJAXRL)
 # dense task's choice.
 PRESETS["walker2d"] = dict(SOURCES["walker2d"], **PUREJAXRL)
 PRESETS["walker2d_sparse"] = dict(PRESETS["walker2d"])
+# Swimmer at PureJaxRL's settings with the RL Baselines3 Zoo's swimmer discount 0.9999, chosen
+# by the same rule from five candidates in two rounds: 191 +- 119 against 86 +- 17 for
+# PureJaxRL's at 0.99 (1.96 s.e.) and 44 +- 9 for the source settings; Brax's settings with
+# 8x more updates, and with discount 0.9999, stopped on a non-finite value gradient. The
+# seeds split (45 to 337), wider than the difference the choice rests on.
+PRESETS["swimmer"] = dict(SOURCES["swimmer"], **dict(PUREJAXRL, discounting=0.9999))
+# Reacher with 4x more updates (batch 64, 32 minibatches: 102,400 env steps per update, 97
+# updates in 10M steps), chosen by the same rule from three candidates: -3.94 +- 0.16 against
+# -4.08 +- 0.06 for Brax's notebook settings (1.77 s.e.) and -5.28 +- 0.21 for PureJaxRL's.
+# What holds it near -4 is the approach under the control cost
+# (experiments/analysis/reacher_terms.py; experiments/results/presets/sweep_reacher_20_evals/).
+PRESETS["reacher"] = dict(SOURCES["reacher"], batch_size=64, num_minibatches=32)
 
 
 def preset(env: str) -> Dict[str, Any]:

@@ -362,6 +362,9 @@ def write(results_dir: str) -> list:
             continue
         fig, ax = plt.subplots(figsize=(6, 4))
         for candidate, rec in records.items():
+            if not rec["steps"]:  # the guard stopped it before its first eval
+                ax.plot([], [], " ", label=f"{candidate} (diverged before its first eval)")
+                continue
             returns = np.asarray(rec["task_return"])
             mean, std = returns.mean(1), returns.std(1)
             stopped = ", diverged" if "diverged" in rec else ""

@@ -1001,6 +1001,36 @@ def test_a_diverged_candidate_completes_its_round_and_is_never_chosen(tmp_path):
         preset_sweep.choose({names[0]: decided[names[0]]})
 
 
+def test_the_curves_are_drawn_when_a_candidate_diverged_before_its_first_eval(tmp_path,
+                                                                             monkeypatch):
+    # Swimmer's brax_g9999 stopped at update 6, before any eval: its record has no curve.
+    import preset_sweep
+    from fig5 import diverged_path
+    sweep, out = tmp_path / "sweep", tmp_path / "out"
+    monkeypatch.setattr(preset_sweep, "SWEEP", str(sweep))
+    monkeypatch.setattr(preset_sweep, "ARCHIVE", str(tmp_path / "archive"))
+    monkeypatch.setattr(preset_sweep, "PPO_CELLS", ())
+    task, (first, *_) = "swimmer", preset_sweep.ROUNDS["swimmer"]
+    config = dict(num_envs=2048, batch_size=256, num_minibatches=8, unroll_length=20)
+    for i, candidate in enumerate(first):
+        path = preset_sweep.record_path(task, candidate, str(sweep))
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        rec = dict(seeds=2, config=config, device="card", steps=[], task_return=[])
+        if i == 0:
+            path = diverged_path(path)
+            rec.update(diverged="non-finite value gradient norm at update 6 of seed 1")
+        else:
+            rec.update(final_mean=1.0 + i, final_std=0.5, env_steps_per_seed=40_960,
+                       gpu_minutes=1.0, commit="c", command="x", steps=[20_480, 40_960],
+                       task_return=[[0.0, 1.0], [1.0, 2.0 + i]])
+        with open(path, "w") as f:
+            json.dump(rec, f)
+    written = preset_sweep.write(str(out))
+    assert str(out / "presets" / "swimmer.png") in written
+    with open(out / "presets.json") as f:
+        assert json.load(f)[task]["candidate"] == list(first)[-1]
+
+
 def test_every_sweep_candidate_is_a_valid_cell_of_its_task():
     # A candidate that fails its config's checks would only fail on the card.
     import preset_sweep
