@@ -15,12 +15,11 @@ import argparse
 import datetime
 import json
 import os
-import sys
 import time
 
 import numpy as np
 
-from provenance import commit, device_kind
+from provenance import command, commit, device_kind
 
 
 def timed(fn, repeats=3):
@@ -84,7 +83,7 @@ def main():
              f"one-class SVM on {args.svm_samples} rows", "",
              f"- device: {device} (ours); scikit-learn on the same machine's {os.cpu_count()} CPUs, n_jobs=-1",
              f"- date: {datetime.date.today().isoformat()}", f"- commit: {revision}",
-             f"- command: `python experiments/bench_detectors.py {' '.join(sys.argv[1:])}`",
+             f"- command: `{command('experiments/bench_detectors.py')}`",
              "- ours: best of 3 calls after a warm-up (compile) call; scikit-learn: one call", "",
              "| detector | rows | fit ours s | fit sklearn s | score ours s | score sklearn s | score speed-up |",
              "|---|---:|---:|---:|---:|---:|---:|"]

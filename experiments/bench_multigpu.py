@@ -23,7 +23,7 @@ import os
 import sys
 import time
 
-from provenance import commit, device_kind
+from provenance import command, commit, device_kind
 
 
 METHODS = ("agpo-iforest", "ppo")  # labels as in fig5 (agpo_jax.methods.method_fields)
@@ -97,7 +97,7 @@ def main(argv=None):
     lines = [f"# bench_multigpu: {args.env}, {args.method}, {args.steps:,} env steps per seed", "",
              f"- devices: {available} x {device}", f"- date: {datetime.date.today().isoformat()}",
              f"- commit: {commit()}",
-             f"- command: `python experiments/bench_multigpu.py {' '.join(sys.argv[1:] if argv is None else argv)}`",
+             f"- command: `{command('experiments/bench_multigpu.py', argv)}`",
              "- weak scaling: each device keeps the 1-device work (env: N x the envs in one seed; "
              "seeds: N seeds)", "",
              "| layout | devices | seeds x envs | env steps/s | compile s | efficiency |",

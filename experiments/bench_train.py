@@ -35,7 +35,7 @@ import subprocess
 import sys
 import time
 
-from provenance import commit, device_kind
+from provenance import command, commit, device_kind
 
 ROWS = ("raw", "brax_ppo", "ppo", "agpo_if", "agpo_svm", "agpo_if_5")
 
@@ -283,7 +283,7 @@ def markdown(results, args, device):
     changes = f"; settings changed: {', '.join(args.set)}" if args.set else ""
     lines = [f"# bench_train: {args.env}, {args.steps:,} env steps per seed{changes}", "",
              f"- device: {device}", f"- date: {datetime.date.today().isoformat()}",
-             f"- commit: {revision}", f"- command: `python experiments/bench_train.py {' '.join(sys.argv[1:])}`",
+             f"- commit: {revision}", f"- command: `{command('experiments/bench_train.py')}`",
              "", "env steps/s counts the chunk's one eval; training steps/s leaves it out, as Brax's "
              "training/sps does.", "",
              "| row | envs x seeds | env steps/s | training steps/s | compile s | peak mem MB | notes |",

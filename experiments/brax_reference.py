@@ -17,10 +17,9 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import sys
 import time
 
-from provenance import commit, device_kind, write_json
+from provenance import command, commit, device_kind, write_json
 
 
 def shim_device_put_replicated():
@@ -89,7 +88,7 @@ def main(argv=None):
 
     record = {"env": args.env, "steps": args.steps, "device": device_kind(),
               "date": datetime.date.today().isoformat(), "commit": commit(),
-              "command": "python experiments/brax_reference.py " + " ".join(sys.argv[1:] if argv is None else argv),
+              "command": command("experiments/brax_reference.py", argv),
               "changes": args.set, "seeds": {}}
 
     for seed, config in zip(seeds, configs):

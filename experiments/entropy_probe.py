@@ -15,11 +15,10 @@ from __future__ import annotations
 import argparse
 import datetime
 import os
-import sys
 
 import numpy as np
 
-from provenance import commit, device_kind, write_json
+from provenance import command, commit, device_kind, write_json
 
 
 def scale_on_pool(config, state, seeds: int):
@@ -79,7 +78,7 @@ def main(argv=None):
     if args.seeds < 1 or args.steps < 1:
         parser.error("--seeds and --steps must be positive")
     record = dict(env=args.env, method=args.method, seeds=args.seeds, steps=args.steps,
-                  command="python " + " ".join([os.path.relpath(__file__)] + sys.argv[1:]),
+                  command=command("experiments/entropy_probe.py"),
                   commit=commit(), device=device_kind(),
                   date=datetime.date.today().isoformat(), by_estimator={})
     for estimator in estimators:

@@ -21,7 +21,7 @@ from then on, like a recorded cell, until that file is removed.
 A cell longer than a job's time limit runs as several jobs: with `--time-budget` it
 stops before a call of evals that would not fit, keeping its progress (an orbax
 checkpoint of the train state without the env states, agpo_jax/loop.py) in
-`--progress DIR` (default .carry/fig5/...), and the same command resumes from there:
+`--progress DIR` (default runs/progress/fig5/...), and the same command resumes from there:
 
     python experiments/fig5.py --task halfcheetah --method ppo --time-budget 540 --progress DIR
 
@@ -40,10 +40,9 @@ import functools
 import json
 import os
 import shutil
-import sys
 import time
 
-from provenance import commit, device_kind, write_json
+from provenance import command, commit, device_kind, write_json
 
 TASKS = ("halfcheetah", "hopper", "reacher", "swimmer", "walker2d", "halfcheetah_sparse",
          "walker2d_sparse", "cartpole_swingup_sparse", "finger_spin")
@@ -72,10 +71,14 @@ def paper_steps(task: str) -> int:
     return 10_000_000 if task == "reacher" else 20_000_000
 
 
+# Unfinished cells' checkpoints, in the git-ignored runs/ tree beside the CLI's runs.
+PROGRESS_ROOT = os.path.join(ROOT, "runs", "progress", "fig5")
+
+
 def progress_folder(path: str) -> str:
     """Where a cell's unfinished run is kept between calls (git-ignored)."""
     name = os.path.splitext(os.path.basename(path))[0]
-    return os.path.join(ROOT, ".carry", "fig5", os.path.basename(os.path.dirname(path)), name)
+    return os.path.join(PROGRESS_ROOT, os.path.basename(os.path.dirname(path)), name)
 
 
 def cell_config(task: str, method: str, steps: int, overrides: dict):
@@ -173,8 +176,8 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
         raise SystemExit(f"error: {error}; recorded in {diverged_path(path)}") from None
     if not ran.complete:
         print(f"stopping after eval {ran.done} of {config.num_evals}: the time budget of "
-              f"{time_budget:.0f} s is near; run the same command again (carrying "
-              f"{progress_dir}) to go on")
+              f"{time_budget:.0f} s is near; run the same command again to go on "
+              f"(the progress is kept in {progress_dir})")
         return None
     record = cell_record(task, method, seeds, betas, config, cell, ran, batch)
     record["policies"] = save_final_policies(path, config, ran.state, record)
@@ -233,7 +236,7 @@ def cell_provenance(cell, config) -> dict:
     """What every cell record names: its cards, date, command, commit and config."""
     return {"device": " + ".join(dict.fromkeys(cell.get("devices") or [device_kind()])),
             "date": datetime.date.today().isoformat(),
-            "command": "python experiments/fig5.py " + " ".join(sys.argv[1:]),
+            "command": command("experiments/fig5.py"),
             "commit": commit(), "config": config.flat()}
 
 
@@ -281,8 +284,7 @@ def save_final_detectors(path: str, state) -> str:
 
 def _remove_if_empty(folder: str) -> None:
     """A finished cell leaves no empty folder of the default progress tree behind."""
-    default_root = os.path.join(ROOT, ".carry", "fig5")
-    while folder.startswith(default_root) and os.path.isdir(folder) and not os.listdir(folder):
+    while folder.startswith(PROGRESS_ROOT) and os.path.isdir(folder) and not os.listdir(folder):
         try:
             os.rmdir(folder)
         except OSError:  # another cell just made its folder here
@@ -449,7 +451,7 @@ def main(argv=None):
     parser.add_argument("--time-budget", type=float, default=None,
                         help="seconds for this call; stops before an eval that would not fit")
     parser.add_argument("--progress", default=None, metavar="DIR",
-                        help="folder for the unfinished run (default .carry/fig5/...; 'none' "
+                        help="folder for the unfinished run (default runs/progress/fig5/...; 'none' "
                              "keeps nothing)")
     parser.add_argument("--eval-batch", type=int, default=0, metavar="N",
                         help="run N chunks, then their evals in one batch (default: "

@@ -91,7 +91,7 @@ def main(argv=None) -> None:
     provenance.write_json(record, dict(
         task="maze", seeds=args.seeds, commit=provenance.commit(), device=device(),
         date=datetime.date.today().isoformat(),
-        command=" ".join(["python experiments/main_job.py"] + list(sys.argv[1:] if argv is None else argv)),
+        command=provenance.command("experiments/main_job.py", argv),
         note="make train's job (AGPO, iforest) and each contender, run the same way",
         methods=methods))
     for name, entry in methods.items():

@@ -49,12 +49,11 @@ import csv
 import datetime
 import json
 import os
-import sys
 import time
 
 import numpy as np
 
-from provenance import commit, device_kind
+from provenance import command, commit, device_kind
 
 TASKS = ("halfcheetah", "hopper", "reacher", "swimmer", "walker2d", "cartpole_swingup",
          "finger_spin")
@@ -439,7 +438,7 @@ def main(argv=None):
         os.path.join(args.out, f"{task}_progress"), args.eval_batch)
     if not status["complete"] and args.train_only:
         log(f"training stopped before its end ({len(rows)} of {config.num_evals} evals done); run "
-            f"again with the same --out (carrying the folder {task}_progress) to go on")
+            f"again with the same --out to go on (the progress is kept in {task}_progress)")
         return None
     _write_curve(os.path.join(args.out, f"{task}_train.csv"), rows, args.seeds)
     episode_length = config.episode_length or env.episode_length
@@ -457,7 +456,7 @@ def main(argv=None):
     sources, key = _roll_out_sources(collector, snapshots, chosen, rows, eval_returns,
                                      jax.random.PRNGKey(1000 + config.seed))
     _check_distinct(sources, counts, args.tiny, log)
-    made_by = f"python experiments/make_demos.py {' '.join(sys.argv[1:] if argv is None else argv)}"
+    made_by = command("experiments/make_demos.py", argv)
     provenance = dict(made_by=made_by, device=device, date=date, commit=commit(),
                       ppo_steps_per_seed=int(rows[-1][0]), ppo_seeds=args.seeds)
     pool_file, sources_file, header_sources = _save(args, pool_task, sources, counts,

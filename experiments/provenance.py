@@ -56,15 +56,33 @@ def write_json(path: str, record) -> None:
     os.replace(path + ".tmp", path)
 
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def command(script: str, argv=None) -> str:
+    """`python script ARGV` as a record names it (argv None: this process's own arguments):
+    a path inside the checkout is written from its root, so the command reruns in any clone
+    wherever the run's copy of the tree lay; quoted where the shell needs it."""
+    import shlex
+    import sys
+
+    def portable(arg: str) -> str:
+        flag, eq, value = arg.partition("=") if arg.startswith("--") else ("", "", arg)
+        if os.path.isabs(value) and (value + os.sep).startswith(ROOT + os.sep):
+            value = os.path.relpath(value, ROOT)
+        return flag + eq + value
+
+    args = sys.argv[1:] if argv is None else argv
+    return shlex.join(["python", script] + [portable(str(a)) for a in args])
+
+
 def run_header(script: str, argv) -> dict:
     """The date, commit and command of a run as `python script ARGV` (argv None: this
     process's own arguments)."""
     import datetime
-    import sys
 
-    args = sys.argv[1:] if argv is None else argv
     return {"date": datetime.date.today().isoformat(), "commit": commit(),
-            "command": f"python {script} " + " ".join(args)}
+            "command": command(script, argv)}
 
 
 def cpu_provenance(script: str, argv) -> dict:

@@ -497,6 +497,19 @@ def test_provenance_says_when_python_files_differ_from_the_commit(tmp_path):
     assert provenance.code_changed(str(tmp_path))
 
 
+def test_a_records_command_names_paths_in_the_checkout_from_its_root():
+    # A run in a copy of the tree elsewhere must record a command that reruns in any clone.
+    import provenance
+    inside = os.path.join(provenance.ROOT, "experiments", "results", "presets", "sweep", "u1")
+    assert provenance.command("experiments/fig5.py", [
+        "--task", "reacher", "--results", inside, f"--progress={provenance.ROOT}/runs/p",
+        "--out", "/elsewhere/demos", "--set", "a=1 b"]) == (
+        "python experiments/fig5.py --task reacher --results experiments/results/presets/sweep/u1"
+        " --progress=runs/p --out /elsewhere/demos --set 'a=1 b'")
+    # A sibling folder whose name starts like the checkout's is not inside it.
+    assert provenance.command("x.py", [provenance.ROOT + "2/a"]) == f"python x.py {provenance.ROOT}2/a"
+
+
 def test_brax_reference_passes_brax_arguments_it_takes(monkeypatch, tmp_path):
     """Every keyword brax_reference passes exists in Brax's ppo.train, with our preset's
     values; its curve record is written per eval. Brax's train itself is replaced by a
