@@ -792,6 +792,40 @@ def test_targets_reads_both_measures_and_refuses_bad_folders(tmp_path, capsys):
     assert "is not a folder" in capsys.readouterr().err
 
 
+def test_eval_swings_counts_collapses_from_eval_to_eval(tmp_path, capsys):
+    sys.path.insert(0, os.path.join(ROOT, "experiments", "analysis"))
+    import numpy as np
+    import eval_swings
+
+    def record(name, *runs, steps=(1, 10, 20, 30)):
+        path = tmp_path / name
+        path.write_text(json.dumps({"steps": list(steps),
+                                    "task_return": [list(x) for x in zip(*runs)]}))
+        return str(path)
+
+    # From step 10 on: run 1 collapses at its one chance (500 -> 0), run 2 holds at both
+    # of its chances; run 3 never reaches 300. The step-1 eval of 900 is left out.
+    a = record("a.json", (900, 500, 0, 400), (0, 350, 320, 330), (0, 0, 50, 0))
+    out = eval_swings.main(["--from-step", "10", "--group", "A", a, "--group", "B",
+                            record("b.json", (0, 0, 0, 0))])
+    assert out["A"]["runs"] == 3 and (out["A"]["opportunities"], out["A"]["collapses"]) == (3, 1)
+    assert out["A"]["runs_with_collapse"] == 1
+    assert out["A"]["mean_abs_change"][0] == pytest.approx(np.mean([450, 20, 50]))
+    assert out["A"]["last3"][0] == pytest.approx(np.mean([300, 1000 / 3, 50 / 3]))
+    d, se = eval_swings.share_difference(1, 1, 0, 4)  # degenerate shares still get an error
+    assert d == 1.0 and se > 0.2
+    assert "- B − A, collapse_share: no cases" in capsys.readouterr().out
+    for argv, message in (([a], "expected --group NAME FILE..."),
+                          (["--group", "A"], "has no records"),
+                          (["--group", "A", a, record("c.json", (0, 1), steps=(1, 2))],
+                           "eval steps differ"),
+                          (["--group", "A", str(tmp_path / "none.json")], "no such record"),
+                          (["--from-step", "30", "--group", "A", a], "fewer than two evals")):
+        with pytest.raises(SystemExit):
+            eval_swings.main(argv)
+        assert message in capsys.readouterr().err
+
+
 def test_motion_tells_balancing_from_swinging_through(tmp_path, capsys):
     """motion.py's measures on made-up cartpole observations: a balance at the top, one off
     the centre, a pole that spins through the top each revolution, and one that hangs."""
