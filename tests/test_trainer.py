@@ -255,12 +255,12 @@ def test_mujoco_presets_use_braxs_loss_unless_swept_to_purejaxrls():
                      entropy_estimator="resample")
     defaults = {k: TrainConfig().get(k) for k in brax_loss}
     assert defaults != brax_loss
-    for env in ("halfcheetah", "halfcheetah_sparse", "swimmer", "reacher"):
+    for env in ("halfcheetah", "halfcheetah_sparse", "reacher"):
         assert {k: preset(env)[k] for k in brax_loss} == brax_loss, env
         TrainConfig(**{**preset(env), "env": env})  # the preset is a valid config
-    # hopper's and walker2d's sweeps chose PureJaxRL's settings, with their own init and
-    # estimator; the sparse walker takes its dense task's choice
-    for env in ("hopper", "walker2d", "walker2d_sparse"):
+    # hopper's, walker2d's and swimmer's sweeps chose PureJaxRL's settings, with their own
+    # init and estimator; the sparse walker takes its dense task's choice
+    for env in ("hopper", "walker2d", "walker2d_sparse", "swimmer"):
         assert (preset(env)["policy_init_scale"], preset(env)["advantage_estimator"],
                 preset(env)["gae_per_minibatch"]) == (0.01, "gae", False), env
         TrainConfig(**{**preset(env), "env": env})
