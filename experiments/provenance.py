@@ -6,6 +6,8 @@ import json
 import os
 import subprocess
 
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the checkout
+
 
 def read_commit() -> str:
     """The commit of the checkout now: $AGPO_COMMIT when set, else the checkout's short
@@ -54,9 +56,6 @@ def write_json(path: str, record) -> None:
     with open(path + ".tmp", "w") as f:
         json.dump(record, f, indent=1)
     os.replace(path + ".tmp", path)
-
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def command(script: str, argv=None) -> str:
