@@ -32,6 +32,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 sys.path.insert(0, os.path.join(ROOT, "experiments"))
 
 from provenance import cpu_provenance, write_json  # noqa: E402
+from targets import difference  # noqa: E402
 
 
 def runs(records: List[dict], from_step: float) -> np.ndarray:
@@ -46,18 +47,21 @@ def runs(records: List[dict], from_step: float) -> np.ndarray:
     return np.concatenate([np.asarray(r["task_return"], float)[keep].T for r in records])
 
 
+PER_RUN = ("mean_abs_change", "final", "last3")  # measures of each run, as mean ± std over runs
+
+
 def swings(evals: np.ndarray, high: float, low: float) -> Dict:
-    """The measures of the docstring over [runs, evals]."""
+    """The measures of the docstring over [runs, evals]; `per_run` keeps each run's value
+    of the PER_RUN measures."""
     before, after = evals[:, :-1], evals[:, 1:]
     chance = before >= high
     collapse = chance & (after <= low)
-    change = np.abs(after - before).mean(1)
-    last3 = evals[:, -3:].mean(1)
+    per_run = dict(mean_abs_change=np.abs(after - before).mean(1), final=evals[:, -1],
+                   last3=evals[:, -3:].mean(1))
     return dict(runs=len(evals), opportunities=int(chance.sum()), collapses=int(collapse.sum()),
                 runs_with_collapse=int(collapse.any(1).sum()),
-                mean_abs_change=[float(change.mean()), float(change.std())],
-                final=[float(evals[:, -1].mean()), float(evals[:, -1].std())],
-                last3=[float(last3.mean()), float(last3.std())])
+                **{k: [float(v.mean()), float(v.std())] for k, v in per_run.items()},
+                per_run={k: v.tolist() for k, v in per_run.items()})
 
 
 def share_difference(k1: int, n1: int, k0: int, n0: int):
@@ -76,10 +80,9 @@ def against(first: Dict, other: Dict) -> Dict:
                                                first["collapses"], first["opportunities"]),
                runs_with_collapse=share_difference(other["runs_with_collapse"], other["runs"],
                                                    first["runs_with_collapse"], first["runs"]))
-    for measure in ("mean_abs_change", "final", "last3"):
-        (m1, s1), (m0, s0) = other[measure], first[measure]
-        out[measure] = (m1 - m0, math.hypot(s1 / math.sqrt(other["runs"]),
-                                            s0 / math.sqrt(first["runs"])))
+    for measure in PER_RUN:
+        out[measure] = difference(np.asarray(other["per_run"][measure]),
+                                  np.asarray(first["per_run"][measure]))
     return out
 
 
@@ -99,35 +102,23 @@ def report(groups: Dict[str, Dict]) -> str:
     return "\n".join(lines)
 
 
-def parse_groups(argv: List[str]):
-    """--group NAME FILE... repeated: [(name, [files])], else a ValueError naming the problem."""
-    groups, i = [], 0
-    while i < len(argv):
-        if argv[i] != "--group" or i + 1 >= len(argv):
-            raise ValueError(f"expected --group NAME FILE..., got {argv[i]!r}")
-        name, files, i = argv[i + 1], [], i + 2
-        while i < len(argv) and argv[i] != "--group":
-            files.append(argv[i])
-            i += 1
-        if not files:
-            raise ValueError(f"--group {name!r} has no records")
-        groups.append((name, files))
-    return groups
-
-
 def main(argv=None) -> Dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--from-step", type=float, default=9_000_000)
     parser.add_argument("--high", type=float, default=300.0)
     parser.add_argument("--low", type=float, default=100.0)
     parser.add_argument("--json", default=None, metavar="FILE")
+    parser.add_argument("--group", action="append", nargs="+", default=[], metavar="NAME FILE",
+                        help="a group's name, then its records")
     args, rest = parser.parse_known_args(argv)
-    try:
-        groups = parse_groups(rest)
-    except ValueError as error:
-        parser.error(str(error))
-    if not groups:
+    if rest:
+        parser.error(f"expected --group NAME FILE..., got {rest[0]!r}")
+    if not args.group:
         parser.error("give at least one --group NAME FILE...")
+    for name, *files in args.group:
+        if not files:
+            parser.error(f"--group {name!r} has no records")
+    groups = [(name, files) for name, *files in args.group]
     if args.low >= args.high:
         parser.error(f"--low {args.low} must be below --high {args.high}")
     for _, files in groups:

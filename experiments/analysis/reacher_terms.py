@@ -67,8 +67,9 @@ def measure(path: str, episodes: int, seed: int, scales) -> Dict:
     returns, obs, actions = play(path, episodes, seed)
     row = {"file": os.path.relpath(path, ROOT), "return": float(returns.mean()),
            "return_by_policy": returns.mean(1).tolist(), **terms(obs, actions)}
-    row["return_at_scale"] = {str(s): float(play(path, episodes, seed, s)[0].mean())
-                              for s in scales}
+    # scale 1 is the play above (the same policies, seed and actions)
+    row["return_at_scale"] = {str(s): row["return"] if s == 1 else
+                              float(play(path, episodes, seed, s)[0].mean()) for s in scales}
     return row
 
 
