@@ -180,3 +180,16 @@ def test_a_sparse_task_takes_its_own_pool_where_one_ships(tmp_path, monkeypatch)
     assert demo_lib.pool_path("cartpole_swingup_sparse") == str(
         tmp_path / "cartpole_swingup_sparse_pool.npz")
     assert demo_lib.default_mix("cartpole_swingup_sparse") == (5, 5, 5, 5)
+
+
+def test_the_shipped_sparse_cartpole_pool_holds_sparse_returns():
+    # Table 1 lists Cartpole.Swingup_Sparse's sources by the sparse return: a count of the
+    # steps that pay 1, where the dense task's returns are fractional.
+    pool = demo_lib.shipped_pool("cartpole_swingup_sparse")
+    assert demo_lib.pool_name("cartpole_swingup_sparse") == "cartpole_swingup_sparse"
+    assert pool.header["env"] == "cartpole_swingup_sparse"
+    assert np.array_equal(pool.returns, np.round(pool.returns))
+    means = [s["mean_return"] for s in pool.header["sources"]]
+    assert means == sorted(means, reverse=True)
+    dense = demo_lib.shipped_pool("cartpole_swingup")
+    assert not np.array_equal(dense.returns, np.round(dense.returns))
