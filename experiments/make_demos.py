@@ -23,6 +23,13 @@ For one dense task it:
   5. reloads each source from the written file, rolls out fresh episodes and compares
      their mean return with the recorded one (the reload check).
 
+`--also RECORD` (repeatable) adds the final policies of an earlier PPO cell at the same
+preset (a `fig5.py` record, whose `_policies.npz` lies beside it) to the snapshots, as
+candidates for the sources: a source whose band no snapshot of this run reaches can then
+come from another run's seeds (a preset cell's finals) while this run stops early for the
+weaker sources. It needs `--rescore-episodes`, so that every candidate is scored the same
+way, and the record's PPO settings must be this run's.
+
 `--pool-task T` scores the snapshots on T and makes T's pool and sources from them
 (`T_pool.npz`, whose header's returns are T's): a sparse task's own pool from its dense
 task's training, which the same `--out` reuses.
@@ -70,29 +77,32 @@ def half_width(task: str, target: float) -> float:
     return 0.5 if task == "reacher" else 0.15 * abs(target)
 
 
-def _snapshots(eval_returns: np.ndarray) -> list:
-    """(return, eval index, seed) of every snapshot."""
-    return [(float(eval_returns[e, s]), e, s) for e in range(eval_returns.shape[0])
-            for s in range(eval_returns.shape[1])]
+def _snapshots(eval_returns: np.ndarray, also_returns=()) -> list:
+    """(return, eval index, seed) of every snapshot, then (return, "also", i) of each
+    --also program."""
+    return ([(float(eval_returns[e, s]), e, s) for e in range(eval_returns.shape[0])
+             for s in range(eval_returns.shape[1])] +
+            [(float(r), "also", i) for i, r in enumerate(also_returns)])
 
 
 def _nearest(flat: list, targets, chosen=()) -> list:
-    """`chosen` (eval index, seed) pairs, then for each target the unused snapshot whose
-    return lies nearest it (the later eval on a tie)."""
+    """`chosen` ids, then for each target the id of the unused candidate whose return lies
+    nearest it (the later in `flat` on a tie: a later eval of this run)."""
     chosen = list(chosen)
     for target in targets:
-        rest = [c for c in flat if c[1:] not in chosen]
-        chosen.append(min(rest, key=lambda c: (abs(c[0] - target), -c[1]))[1:])
+        rest = [(i, c) for i, c in enumerate(flat) if c[1:] not in chosen]
+        chosen.append(min(rest, key=lambda ic: (abs(ic[1][0] - target), -ic[0]))[1][1:])
     return chosen
 
 
-def choose_sources(eval_returns: np.ndarray, fractions=FRACTIONS):
-    """eval_returns [evals, seeds] -> four (eval index, seed) snapshots, Source 1 first.
+def choose_sources(eval_returns: np.ndarray, fractions=FRACTIONS, also_returns=()):
+    """eval_returns [evals, seeds] -> four (eval index, seed) snapshots, Source 1 first
+    (("also", i) for the i-th --also program, whose returns are `also_returns`).
 
     Source 1 is the best snapshot; each other source is the unused snapshot whose return
     lies nearest to worst + fraction * (best - worst)."""
-    flat = _snapshots(eval_returns)
-    best, worst = max(flat), min(flat)[0]
+    flat = _snapshots(eval_returns, also_returns)
+    best, worst = max(flat, key=lambda c: c[0]), min(c[0] for c in flat)
     return _nearest(flat, [worst + f * (best[0] - worst) for f in fractions], [best[1:]])
 
 
@@ -148,10 +158,11 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
         resumed=program.done > 0, complete=ran.complete)
 
 
-def choose_for_targets(eval_returns: np.ndarray, targets):
+def choose_for_targets(eval_returns: np.ndarray, targets, also_returns=()):
     """eval_returns [evals, seeds] -> one (eval index, seed) snapshot per target, in the
-    targets' order: the unused snapshot whose return lies nearest it."""
-    return _nearest(_snapshots(eval_returns), targets)
+    targets' order: the unused snapshot whose return lies nearest it (("also", i) for the
+    i-th --also program, whose returns are `also_returns`)."""
+    return _nearest(_snapshots(eval_returns, also_returns), targets)
 
 
 def band_check(task: str, targets, means) -> list:
@@ -197,6 +208,10 @@ def _parser() -> argparse.ArgumentParser:
                         help="pick the snapshots nearest these returns instead")
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="config overrides, e.g. total_steps=... (recorded in the json)")
+    parser.add_argument("--also", action="append", default=[], metavar="RECORD",
+                        help="an earlier PPO cell's fig5 record at the same PPO settings: its "
+                             "final policies join the snapshots as candidate sources (needs "
+                             "--rescore-episodes; repeatable)")
     return parser
 
 
@@ -261,6 +276,81 @@ def _choice(args, parser, task):
     return pool_task, None
 
 
+# What must match for another run's policies to count as this preset's: every PPO setting
+# and the episode length. A field its record does not name is a difference, since a
+# default may have changed since it ran.
+def _settings_that_match():
+    import dataclasses
+
+    from agpo_jax.config import PPOConfig
+    return [f.name for f in dataclasses.fields(PPOConfig)] + ["episode_length"]
+
+
+def _comparable(value):
+    if isinstance(value, (list, tuple)):
+        return tuple(_comparable(v) for v in value)
+    if isinstance(value, (bool, int, float)):
+        return float(value)
+    return value
+
+
+def also_record(path: str, task: str, config) -> dict:
+    """The fig5 record of an earlier PPO cell whose final policies may be sources of this
+    run's pool, with "policies_file" added; ValueError names what does not fit."""
+    try:
+        with open(path) as f:
+            record = json.load(f)
+    except (OSError, ValueError) as error:
+        raise ValueError(f"cannot be read as a JSON record ({error})") from None
+    if not isinstance(record, dict) or not record.get("policies"):
+        raise ValueError("is not a fig5 cell's record with kept policies (no 'policies' field)")
+    if (record.get("task"), record.get("method")) != (task, "ppo"):
+        raise ValueError(f"is a {record.get('method')} cell on {record.get('task')}, not PPO "
+                         f"on {task}")
+    theirs, differ = record.get("config") or {}, []
+    for name in _settings_that_match():
+        if name not in theirs:
+            differ.append(f"{name} not recorded")
+        elif _comparable(theirs[name]) != _comparable(config.get(name)):
+            differ.append(f"{name} {theirs[name]} against {config.get(name)}")
+    if differ:
+        raise ValueError("was trained with other settings than this run's: " + "; ".join(differ))
+    policies_file = os.path.join(os.path.dirname(path), record["policies"])
+    if not os.path.exists(policies_file):
+        raise ValueError(f"names a policies file that is missing: {policies_file}")
+    return dict(record, policies_file=policies_file)
+
+
+def _also(args, parser, task, config) -> list:
+    """[(path, record)] of the --also records, checked before any compile."""
+    if args.also and args.rescore_episodes < 1:
+        parser.error("--also: give --rescore-episodes N, so that its policies are scored as "
+                     "this run's snapshots are")
+    records = []
+    for path in args.also:
+        try:
+            records.append((path, also_record(path, task, config)))
+        except ValueError as error:
+            parser.error(f"--also {path}: {error}")
+    return records
+
+
+def _also_programs(records) -> list:
+    """Every program of the --also records: dict(policy, seed, env_steps, eval_return, origin)."""
+    from agpo_jax.demos import policies
+
+    programs = []
+    for path, record in records:
+        for k, entry in enumerate(policies.read_header(record["policies_file"])["sources"]):
+            loaded = policies.load_policy(record["policies_file"], k)
+            programs.append(dict(policy=(loaded.params, loaded.obs_stats),
+                                 seed=int(entry.get("seed", k)),
+                                 env_steps=int(record["steps"][-1]),
+                                 eval_return=float(record["task_return"][-1][k]),
+                                 origin=dict(record=path, program=k, commit=record.get("commit"))))
+    return programs
+
+
 def _of_seed(tree, seed: int):
     """One seed's part of a snapshot whose leaves are [seeds, ...]."""
     import jax
@@ -268,41 +358,52 @@ def _of_seed(tree, seed: int):
     return jax.tree.map(lambda x: x[seed], tree)
 
 
-def _rescore(env, act, snapshots, seeds: int, episodes: int, episode_length: int, log):
-    """[evals, seeds] mean returns of every snapshot over `episodes` fresh episodes."""
+def _rescore(env, act, snapshots, seeds: int, episodes: int, episode_length: int, log,
+             also=()):
+    """([evals, seeds] mean returns of every snapshot over `episodes` fresh episodes, the
+    same of each --also program)."""
     import jax
 
     from agpo_jax.demos import collect
 
     t = time.time()
     scorer = collect.make_collector(env, act, episodes, episode_length)
-    rescored = np.zeros((len(snapshots), seeds))
-    for e, snapshot in enumerate(snapshots):
-        for s in range(seeds):
-            traj = collect.split_episodes(*scorer(_of_seed(snapshot, s),
-                                                  jax.random.PRNGKey(e * 97 + s)))
-            rescored[e, s] = traj.returns.mean()
-    log(f"rescored {rescored.size} snapshots over {episodes} episodes each in "
-        f"{time.time() - t:.0f} s; returns {rescored.min():.1f} .. {rescored.max():.1f}")
-    return rescored
+    score = lambda policy, seed: float(collect.split_episodes(
+        *scorer(policy, jax.random.PRNGKey(seed))).returns.mean())
+    rescored = np.array([[score(_of_seed(snapshot, s), e * 97 + s) for s in range(seeds)]
+                         for e, snapshot in enumerate(snapshots)])
+    also_rescored = np.array([score(p["policy"], 100_003 + i) for i, p in enumerate(also)])
+    every = np.concatenate([rescored.ravel(), also_rescored])
+    log(f"rescored {every.size} snapshots over {episodes} episodes each in "
+        f"{time.time() - t:.0f} s; returns {every.min():.1f} .. {every.max():.1f}")
+    return rescored, also_rescored
 
 
-def _roll_out_sources(collector, snapshots, chosen, rows, eval_returns, key):
-    """(each chosen (eval, seed) snapshot's episodes, best first by these episodes' returns,
-    and the key after them). Source 1 is the best by what is rolled out here; the pool keeps
-    that order."""
+def _candidate(snapshots, rows, eval_returns, also, also_returns, chosen_id) -> dict:
+    """A chosen snapshot, (eval index, seed) of this run or ("also", i): its policy, seed,
+    env steps, the return it was chosen by, and where it came from."""
+    if chosen_id[0] == "also":
+        program = also[chosen_id[1]]
+        return dict(program, eval_return=float(also_returns[chosen_id[1]]))
+    e, s = chosen_id
+    return dict(policy=_of_seed(snapshots[e], s), seed=s, env_steps=rows[e][0],
+                eval_return=float(eval_returns[e, s]), origin=dict(eval_index=e, seed=s))
+
+
+def _roll_out_sources(collector, candidates, key):
+    """(each chosen candidate's episodes, best first by these episodes' returns, and the key
+    after them). Source 1 is the best by what is rolled out here; the pool keeps that order."""
     import jax
 
     from agpo_jax.demos import collect
 
     sources = []
-    for e, s in chosen:
-        params, stats = _of_seed(snapshots[e], s)
+    for candidate in candidates:
+        params, stats = candidate["policy"]
         key, sub = jax.random.split(key)
         t = time.time()
         traj = collect.split_episodes(*collector((params, stats), sub))
-        sources.append(dict(params=params, stats=stats, traj=traj, eval_index=e, seed=s,
-                            env_steps=rows[e][0], eval_return=float(eval_returns[e, s]),
+        sources.append(dict(candidate, params=params, stats=stats, traj=traj,
                             rollout_s=time.time() - t))
     return sorted(sources, key=lambda src: -src["traj"].returns.mean()), key
 
@@ -317,11 +418,13 @@ def _pool_of(sources, counts, log):
         actions += src["traj"].actions[:n]
         source_ids += [k] * n
         returns += r.tolist()
+        elsewhere = "record" in src["origin"]
+        where = f" of {src['origin']['record']}" if elsewhere else ""
         header_sources.append(dict(
-            name=f"Source {k + 1}: PPO seed {src['seed']} at {src['env_steps']:,} env steps",
+            name=f"Source {k + 1}: PPO seed {src['seed']}{where} at {src['env_steps']:,} env steps",
             mean_return=float(r.mean()), std_return=float(r.std()), episodes=int(n),
             seed=int(src["seed"]), env_steps=int(src["env_steps"]),
-            eval_return=src["eval_return"]))
+            eval_return=src["eval_return"], **({"from": src["origin"]} if elsewhere else {})))
         log(f"Source {k + 1}: seed {src['seed']} at {src['env_steps']:>11,} steps  "
             f"return {r.mean():9.2f} +- {r.std():7.2f} over {n} episodes "
             f"(eval {src['eval_return']:.1f})")
@@ -406,7 +509,7 @@ def _record(args, task, config, provenance, rows, status, compile_s, train_s, he
                    final_eval_returns=list(rows[-1][2:]), sources=header_sources,
                    rescore_episodes=args.rescore_episodes,
                    rescored_returns=None if rescored is None else rescored.tolist(),
-                   chosen=[dict(eval_index=s["eval_index"], seed=s["seed"]) for s in sources],
+                   chosen=[s["origin"] for s in sources],
                    reload_check=checks, pool_mb=os.path.getsize(pool_file) / 2**20,
                    sources_mb=os.path.getsize(sources_file) / 2**20, wall_s=wall_s, **more)
     return summary
@@ -423,6 +526,7 @@ def main(argv=None):
     t_start = time.time()
     task, counts, config = _config(args, parser)
     pool_task, targets = _choice(args, parser, task)
+    also_records = _also(args, parser, task, config)
 
     import jax
 
@@ -444,17 +548,20 @@ def main(argv=None):
     episode_length = config.episode_length or env.episode_length
     policy_header = policies.policy_header(pool_task, env, config)
     act = policies.policy_act(policy_header)
-    eval_returns, rescored = np.array([r[2:] for r in rows]), None
+    also = _also_programs(also_records)
+    eval_returns, rescored, also_returns = np.array([r[2:] for r in rows]), None, ()
     if args.rescore_episodes:
-        eval_returns = rescored = _rescore(pool_env, act, snapshots, args.seeds,
-                                           args.rescore_episodes, episode_length, log)
+        rescored, also_returns = _rescore(pool_env, act, snapshots, args.seeds,
+                                          args.rescore_episodes, episode_length, log, also)
+        eval_returns = rescored
 
     # Roll every source out with one compiled program: params are an argument.
     collector = collect.make_collector(pool_env, act, max(max(counts), args.check_episodes),
                                        episode_length)
-    chosen = choose_for_targets(eval_returns, targets) if targets else choose_sources(eval_returns)
-    sources, key = _roll_out_sources(collector, snapshots, chosen, rows, eval_returns,
-                                     jax.random.PRNGKey(1000 + config.seed))
+    chosen = (choose_for_targets(eval_returns, targets, also_returns) if targets else
+              choose_sources(eval_returns, also_returns=also_returns))
+    candidates = [_candidate(snapshots, rows, eval_returns, also, also_returns, c) for c in chosen]
+    sources, key = _roll_out_sources(collector, candidates, jax.random.PRNGKey(1000 + config.seed))
     _check_distinct(sources, counts, args.tiny, log)
     made_by = command("experiments/make_demos.py", argv)
     provenance = dict(made_by=made_by, device=device, date=date, commit=commit(),
@@ -469,7 +576,10 @@ def main(argv=None):
         log(policies.describe_check(check))
     summary = _record(args, pool_task, config, provenance, rows, status, compile_s, train_s,
                       header_sources, rescored, sources, checks, pool_file, sources_file,
-                      time.time() - t_start, trained_on=task, bands=bands)
+                      time.time() - t_start, trained_on=task, bands=bands,
+                      also=[dict(record=path, commit=r.get("commit"), command=r.get("command"))
+                            for path, r in also_records],
+                      also_rescored_returns=[float(x) for x in also_returns])
     _dump(os.path.join(args.out, f"{pool_task}_demos.json"), summary)
     log(f"wrote {pool_file} ({summary['pool_mb']:.2f} MB) and {sources_file}; "
         f"wall {summary['wall_s']:.0f} s")

@@ -150,6 +150,8 @@ def test_sources_are_picked_nearest_table1_and_checked_against_its_bands():
     (["--match-table1"], "Table 1 has no row for maze"),
     (["--targets", "1,2,3"], "--targets 1,2,3: give four returns"),
     (["--targets", "1,2,3,4", "--match-table1"], "not both"),
+    (["--also", "cell.json"], "--also: give --rescore-episodes"),
+    (["--also", "no/such.json", "--rescore-episodes", "2"], "--also no/such.json: cannot be read"),
 ])
 def test_make_demos_refuses_a_bad_choice_before_training(argv, message, tmp_path, capsys):
     import make_demos
@@ -158,6 +160,82 @@ def test_make_demos_refuses_a_bad_choice_before_training(argv, message, tmp_path
         make_demos.main(["--tiny", "--out", str(tmp_path)] + argv)
     assert exit_info.value.code == 2 and message in capsys.readouterr().err
     assert not os.listdir(tmp_path)  # nothing made
+
+
+def _also_cell(folder, config, returns, **changes):
+    """A fig5-style PPO record of `config` (with `changes` to its recorded settings) whose
+    programs are freshly initialised policies, one per return in `returns`."""
+    import jax
+
+    from agpo_jax import envs
+    from agpo_jax.demos import policies
+    from agpo_jax.nn import networks, normalizer
+
+    env = envs.make(config.env)
+    net = networks.make_policy_network(env.observation_size, env.action_size,
+                                       config.ppo.policy_hidden)
+    params = [net.init(jax.random.PRNGKey(k)) for k in range(len(returns))]
+    stats = [normalizer.init(env.observation_size) for _ in returns]
+    os.makedirs(folder, exist_ok=True)
+    header = policies.policy_header(config.env, env, config, sources=[
+        dict(name=f"program {k + 1}", seed=k, final_return=r) for k, r in enumerate(returns)])
+    policies.save_policies(os.path.join(folder, "maze__ppo_policies.npz"), header, params, stats)
+    record = dict(task=config.env, method="ppo", config={**config.flat(), **changes},
+                  policies="maze__ppo_policies.npz", steps=[12_345],
+                  task_return=[list(returns)], commit="abc1234", command="python experiments/fig5.py")
+    path = os.path.join(folder, "maze__ppo.json")
+    with open(path, "w") as f:
+        json.dump(record, f, default=list)
+    return path
+
+
+def _tiny_config(tmp_path):
+    import make_demos
+
+    parser = make_demos._parser()
+    return make_demos._config(parser.parse_args(["--tiny", "--out", str(tmp_path)]), parser)[2]
+
+
+def test_another_cells_policies_join_the_candidates_only_at_the_same_settings(tmp_path):
+    import make_demos
+    import numpy as np
+
+    config = _tiny_config(tmp_path)
+    good = _also_cell(tmp_path / "good", config, [-3.0, -3.0])
+    assert make_demos.also_record(good, "maze", config)["policies_file"].endswith("_policies.npz")
+    other = _also_cell(tmp_path / "lr", config, [-3.0], learning_rate=1e-3)
+    with pytest.raises(ValueError, match="learning_rate 0.001 against 0.0003"):
+        make_demos.also_record(other, "maze", config)
+    with pytest.raises(ValueError, match="not PPO on hopper"):
+        make_demos.also_record(good, "hopper", config)
+    # The candidates' ids: this run's (eval, seed), then ("also", i), nearest first.
+    returns = np.array([[0.0, 5.0], [10.0, 30.0]])
+    chosen = make_demos.choose_for_targets(returns, [100.0, 29.0, 20.0, 0.0], also_returns=[90.0, 21.0])
+    assert chosen == [("also", 0), (1, 1), ("also", 1), (0, 0)]
+
+
+def test_make_demos_takes_sources_from_another_cell(tmp_path):
+    import make_demos
+    import numpy as np
+
+    from agpo_jax import demos as demo_lib
+
+    # Two untrained policies never reach the maze's goal: -3, the return of a miss, as
+    # every snapshot of a run too short to learn; on a tie the other cell's come first.
+    record = _also_cell(tmp_path / "cell", _tiny_config(tmp_path), [-3.0, -3.0])
+    summary = make_demos.main(["--tiny", "--out", str(tmp_path / "out"), "--seeds", "1",
+                               "--num-evals", "2", "--check-episodes", "2",
+                               "--rescore-episodes", "2", "--targets=-3,-3,-3,-3",
+                               "--also", record])
+    np.testing.assert_allclose(summary["also_rescored_returns"], [-3.0, -3.0], atol=1e-4)
+    assert summary["also"] == [dict(record=record, commit="abc1234",
+                                    command="python experiments/fig5.py")]
+    assert sorted(c["program"] for c in summary["chosen"] if "record" in c) == [0, 1]
+    pool = demo_lib.load(str(tmp_path / "out" / "maze_pool.npz"), 2, 2)
+    named = [s for s in pool.header["sources"] if "from" in s]
+    assert len(named) == 2 and all(s["from"]["record"] == record for s in named)
+    assert all(s["env_steps"] == 12_345 and record in s["name"] for s in named)
+    np.testing.assert_array_equal(pool.source_counts(), [3, 2, 2, 2])
 
 
 def test_choose_sources_spreads_the_four_qualities():
