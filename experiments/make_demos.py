@@ -87,7 +87,8 @@ def _snapshots(eval_returns: np.ndarray, also_returns=()) -> list:
 
 def _nearest(flat: list, targets, chosen=()) -> list:
     """`chosen` ids, then for each target the id of the unused candidate whose return lies
-    nearest it (the later in `flat` on a tie: a later eval of this run)."""
+    nearest it (the later in `flat` on a tie: a later eval of this run, and an --also
+    program before any snapshot)."""
     chosen = list(chosen)
     for target in targets:
         rest = [(i, c) for i, c in enumerate(flat) if c[1:] not in chosen]
