@@ -521,8 +521,9 @@ def test_reload_check_reproduces_the_shipped_cartpole_sources(tmp_path):
     with pytest.raises(SystemExit):
         reload_check.main(["--tasks", "maze"])  # the maze's pool is scripted: no policies ship
     # Without --tasks it checks every task whose sources ship (the maze has none).
-    assert reload_check.shipped_tasks() == ["cartpole_swingup", "finger_spin", "halfcheetah", "hopper",
-                                            "reacher", "swimmer", "walker2d"]
+    assert reload_check.shipped_tasks() == ["cartpole_swingup", "cartpole_swingup_sparse",
+                                            "finger_spin", "halfcheetah", "hopper", "reacher",
+                                            "swimmer", "walker2d"]
 
 
 def test_provenance_prefers_the_named_commit(monkeypatch):
