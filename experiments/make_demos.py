@@ -288,11 +288,8 @@ def _settings_that_match():
 
 
 def _comparable(value):
-    if isinstance(value, (list, tuple)):
-        return tuple(_comparable(v) for v in value)
-    if isinstance(value, (bool, int, float)):
-        return float(value)
-    return value
+    """A setting as JSON gives it back against the config's (a list for a tuple)."""
+    return tuple(value) if isinstance(value, list) else value
 
 
 def also_record(path: str, task: str, config) -> dict:
