@@ -9,7 +9,8 @@ The compiled unit is `trainer.step(state, hparams, eval_batch)`: `eval_batch` ch
 `config.updates_per_eval` updates, then their evals in one batched program, with the
 numbers an eval after each chunk gives (an eval is `episode_length` sequential steps of
 a small batch, so batching them saves wall time on a GPU). `start` restores before it
-compiles, so a resumed run compiles once. `run` calls the program until the run's
+compiles, so a resumed run compiles once (and not at all when it was saved at its end,
+which is how a killed job resumes into its write-up). `run` calls the program until the run's
 `num_evals` are done, `stop_after` evals have run, or the next call would pass
 `time_budget`; it hands each eval to `on_eval` and saves a checkpoint after each call.
 The CLI, `agpo_jax.train`, `experiments/fig5.py` and `experiments/make_demos.py` drive it.
@@ -93,7 +94,8 @@ class Checkpointer:
 class Program(NamedTuple):
     """A compiled run, ready to go on from `done` evals."""
 
-    call: Callable      # (state, hparams) -> (state, metrics, snapshots), leaves [programs, batch, ...]
+    call: Optional[Callable]  # (state, hparams) -> (state, metrics, snapshots), leaves
+                              # [programs, batch, ...]; None when restored at the end
     state: Any
     hparams: Any
     eval_batch: int
@@ -155,7 +157,10 @@ def start(trainer, keys, hparams, *, num_evals: int, eval_batch: int = 1, in_axe
     else:
         state = jax.jit(init)(keys, hparams)
     state = place(state)
-    call = jax.jit(chunks, donate_argnums=0).lower(state, hparams).compile()
+    # A run restored at its end has nothing left to call; compiling its step would cost
+    # minutes on an MJX task and buy nothing.
+    call = (None if done >= num_evals
+            else jax.jit(chunks, donate_argnums=0).lower(state, hparams).compile())
     jax.block_until_ready(state)
     return Program(call, state, hparams, eval_batch, num_evals, done, meta,
                    extras, time.time() - t0)

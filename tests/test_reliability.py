@@ -262,6 +262,12 @@ def test_a_resumed_run_lowers_the_program_of_the_run_it_continues(tmp_path):
     restored = loop.start(trainer, keys, hparams, num_evals=2, checkpointer=saver)
     assert restored.done == 1
     assert abstract(restored.state) == before
+    # Saved at its end, a run restores without compiling its step, and runs no call.
+    loop.run(restored, checkpointer=saver)
+    ended = loop.start(trainer, keys, hparams, num_evals=2, checkpointer=saver)
+    assert ended.done == 2 and ended.call is None
+    ran = loop.run(ended, checkpointer=saver)
+    assert ran.complete and ran.done == 2
 
 
 def _wait_for_checkpoint(proc, folder, timeout=240):
