@@ -107,13 +107,16 @@ def choose_sources(eval_returns: np.ndarray, fractions=FRACTIONS, also_returns=(
     return _nearest(flat, [worst + f * (best[0] - worst) for f in fractions], [best[1:]])
 
 
-def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path, eval_batch=0):
+def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path, eval_batch=0,
+                    call_info=None):
     """PPO with `seeds` vmapped seeds (agpo_jax.loop); keeps each eval's policies on the host.
 
     It checkpoints after every call into `progress_path` (without the env states; the
     policies so far included), and a later call resumes from there with fresh episodes.
     Returns (snapshots, rows, compile_s, train_s, status): snapshots[e] the policies
-    (params, normaliser) of eval e, leaves [seeds]; rows [env steps, train s, return per seed]."""
+    (params, normaliser) of eval e, leaves [seeds]; rows [env steps, train s, return per seed].
+    status["calls"] lists every call of the run ({device, date, commit} of `call_info`, and
+    the evals it ran), since a resumed run's record would otherwise name only the last card."""
     import jax
 
     from agpo_jax import loop
@@ -149,14 +152,20 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
         log(f"step {step:>11,}  {seeds * step / max(evaluation.train_s, 1e-9):>10,.0f} "
             f"steps/s  eval {' '.join(f'{r:9.1f}' for r in returns)}  mean {returns.mean():9.1f}")
 
-    ran = loop.run_or_exit(program, on_eval=each_eval, checkpointer=saver,
-                           to_save=lambda: ({"demos": meta}, kept), time_budget=time_budget,
-                           t_start=t_start)
+    meta.setdefault("calls", []).append(dict(call_info or {}, evals=[program.done, program.done]))
+
+    def to_save():
+        meta["calls"][-1]["evals"][1] = len(meta["rows"])
+        return {"demos": meta}, kept
+
+    ran = loop.run_or_exit(program, on_eval=each_eval, checkpointer=saver, to_save=to_save,
+                           time_budget=time_budget, t_start=t_start)
+    to_save()
     if ran.out_of_time:
         log(f"stopping training after {ran.done} evals: the time budget of {time_budget} s is near")
     snapshots = [jax.tree.map(lambda x, e=e: x[e], kept) for e in range(ran.done)]
     return snapshots, meta["rows"], meta["compile_s"], ran.train_s, dict(
-        resumed=program.done > 0, complete=ran.complete)
+        resumed=program.done > 0, complete=ran.complete, calls=meta["calls"])
 
 
 def choose_for_targets(eval_returns: np.ndarray, targets, also_returns=()):
@@ -503,6 +512,7 @@ def _record(args, task, config, provenance, rows, status, compile_s, train_s, he
                    commit=provenance["commit"], command=provenance["made_by"],
                    config=config.flat(), seeds=args.seeds, compile_s=compile_s, train_s=train_s,
                    resumed=status["resumed"], training_complete=status["complete"],
+                   training_calls=status["calls"],
                    env_steps_per_s=args.seeds * rows[-1][0] / max(train_s, 1e-9),
                    final_eval_returns=list(rows[-1][2:]), sources=header_sources,
                    rescore_episodes=args.rescore_episodes,
@@ -537,7 +547,8 @@ def main(argv=None):
     env, pool_env = _envs(task, pool_task)
     snapshots, rows, compile_s, train_s, status = train_snapshots(
         config, env, args.seeds, log, args.time_budget, t_start,
-        os.path.join(args.out, f"{task}_progress"), args.eval_batch)
+        os.path.join(args.out, f"{task}_progress"), args.eval_batch,
+        dict(device=device, date=date, commit=commit()))
     if not status["complete"] and args.train_only:
         log(f"training stopped before its end ({len(rows)} of {config.num_evals} evals done); run "
             f"again with the same --out to go on (the progress is kept in {task}_progress)")

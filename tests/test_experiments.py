@@ -328,6 +328,9 @@ def test_make_demos_resumes_training_across_calls(tmp_path):
     assert checkpoint.latest_step(str(tmp_path / "maze_progress")) == 1
     summary = make_demos.main(argv)
     assert summary["resumed"] and summary["training_complete"]
+    # Each call's card is kept with the evals it ran, not only the last call's.
+    assert [c["evals"] for c in summary["training_calls"]] == [[0, 1], [1, 4]]
+    assert all(c["device"] and c["commit"] for c in summary["training_calls"])
     with open(tmp_path / "maze_train.csv") as f:
         steps = [int(line.split(",")[0]) for line in f.read().splitlines()[1:]]
     assert len(steps) == 4 and steps == sorted(steps) and len(set(steps)) == 4
