@@ -80,13 +80,15 @@ class Checkpointer:
         (self.save_fn or (lambda fn, *args: fn(*args)))(checkpoint.save, self.directory, evals,
                                                        tree, meta)
 
-    def restore(self, fresh, extras: Any = None, report=None):
+    def restore(self, fresh, extras: Any = None, report=None, fresh_episodes: bool = True):
         """(state, extras, meta) into the shapes of `fresh` (a state, or its shapes where
-        the env states are kept) and of `extras`. Raises checkpoint.CheckpointError."""
+        the env states are kept or no fresh episodes are wanted) and of `extras`. Without
+        the env states, the state takes `fresh`'s episodes, or with `fresh_episodes=False`
+        keeps empty env fields. Raises checkpoint.CheckpointError."""
         template = self._kept(fresh) if extras is None else (self._kept(fresh), extras)
         tree, meta = checkpoint.restore(self.directory, template, report=report)
         state, extras = (tree, None) if extras is None else tree
-        if not self.env_states:
+        if not self.env_states and fresh_episodes:
             state = state.replace(**{f: getattr(fresh, f) for f in ENV_FIELDS})
         return state, extras, meta
 
@@ -150,9 +152,13 @@ def start(trainer, keys, hparams, *, num_evals: int, eval_batch: int = 1, in_axe
     restoring = resume and checkpointer is not None and checkpointer.latest() is not None
     done, meta = 0, {}
     if restoring:
-        fresh = (jax.eval_shape(init, keys, hparams) if checkpointer.env_states
+        # A run saved at its end steps no env again: it restores without fresh episodes
+        # (the env fields stay empty), since an MJX reset of thousands of envs costs minutes.
+        ended = checkpointer.latest() >= num_evals
+        fresh = (jax.eval_shape(init, keys, hparams) if checkpointer.env_states or ended
                  else jax.jit(init)(keys, hparams))
-        state, extras, meta = checkpointer.restore(fresh, extras, report)
+        state, extras, meta = checkpointer.restore(fresh, extras, report,
+                                                   fresh_episodes=not ended)
         done = int(meta["chunks"])
     else:
         state = jax.jit(init)(keys, hparams)

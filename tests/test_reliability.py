@@ -268,6 +268,14 @@ def test_a_resumed_run_lowers_the_program_of_the_run_it_continues(tmp_path):
     assert ended.done == 2 and ended.call is None
     ran = loop.run(ended, checkpointer=saver)
     assert ran.complete and ran.done == 2
+    # Without the env states, it makes no fresh episodes either (no env reset is run).
+    compact = loop.Checkpointer(str(tmp_path / "compact"), env_states=False)
+    loop.run(loop.start(trainer, keys, hparams, num_evals=2, checkpointer=compact),
+             checkpointer=compact)
+    ended = loop.start(trainer, keys, hparams, num_evals=2, checkpointer=compact)
+    assert ended.done == 2 and ended.call is None
+    assert all(x.size == 0 for f in loop.ENV_FIELDS for x in jax.tree.leaves(getattr(ended.state, f)))
+    assert loop.run(ended, checkpointer=compact).complete
 
 
 def _wait_for_checkpoint(proc, folder, timeout=240):
