@@ -153,7 +153,8 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     cell["compile_s"] += program.compile_s
     cell.setdefault("devices", []).append(device_kind())  # a resumed cell may change cards
     if program.done:
-        print(f"resumed {progress_dir} at eval {program.done} of {config.num_evals}; envs reset")
+        print(f"resumed {progress_dir} at eval {program.done} of {config.num_evals}; "
+              + ("envs reset" if program.call else "nothing left to train"))
 
     def each_eval(evaluation):
         metrics = evaluation.metrics

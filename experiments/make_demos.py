@@ -137,10 +137,12 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
     kept = jax.tree.map(np.array, program.extras)  # writable host copies
     meta = program.meta.get("demos", dict(rows=[], compile_s=program.compile_s))
     if program.done:
-        log(f"resumed from {progress_path} at eval {program.done}; envs reset")
-    log(f"compiled in {program.compile_s:.1f} s; {config.num_evals} evals of "
-        f"{config.steps_per_eval:,} steps per seed, {seeds} seeds x {config.ppo.num_envs} envs; "
-        f"evals {batch} at a time")
+        log(f"resumed from {progress_path} at eval {program.done}; "
+            + ("envs reset" if program.call else "nothing left to train"))
+    if program.call:
+        log(f"compiled in {program.compile_s:.1f} s; {config.num_evals} evals of "
+            f"{config.steps_per_eval:,} steps per seed, {seeds} seeds x {config.ppo.num_envs} "
+            f"envs; evals {batch} at a time")
 
     def each_eval(evaluation):
         e, snapshot = evaluation.number - 1, jax.device_get(evaluation.snapshot)
