@@ -181,12 +181,15 @@ class Ran(NamedTuple):
 
 
 def run(program: Program, *, on_eval: Optional[Callable[[Eval], None]] = None,
+        on_call: Optional[Callable[[Any, int], None]] = None,
         checkpointer: Optional[Checkpointer] = None,
         to_save: Callable[[], tuple] = lambda: ({}, None), stop_after: Optional[int] = None,
         time_budget: Optional[float] = None, t_start: Optional[float] = None) -> Ran:
     """Runs the program's calls from `program.done`.
 
-    After each call every eval goes to `on_eval`, then, every `checkpointer.every` evals
+    After each call every eval goes to `on_eval`, the state and the evals done so far to
+    `on_call` (what only the state holds, e.g. AGPO's refitted A_q), then, every
+    `checkpointer.every` evals
     and at the stop, `to_save()` gives the caller's (JSON-able meta, arrays or None) to
     save beside the state. `time_budget` is seconds since `t_start` (default: now); the
     run stops before a call that, timed like the last one, would pass it (never before
@@ -224,6 +227,8 @@ def run(program: Program, *, on_eval: Optional[Callable[[Eval], None]] = None,
             if on_eval is not None:
                 on_eval(Eval(done + i + 1, pick(metrics), pick(snapshots), train_s))
         done += batch
+        if on_call is not None:
+            on_call(state, done)
         if checkpointer and (done // every != (done - batch) // every or done >= last):
             saved = save()
     return Ran(state, done, done == program.num_evals, train_s, out_of_time)

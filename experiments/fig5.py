@@ -6,7 +6,8 @@ paper's budget (20M env steps; 10M for reacher), with the task's preset. It writ
 device, the GPU-minutes, the command and the commit; and beside it
 `<task>__<method>_policies.npz`, every program's final policy
 (`agpo_jax.demos.policies.load_policy(file, k)`), and for AGPO `<task>__<method>_detectors.npz`,
-every program's final A_d and A_q (`agpo_jax.bonuses.agpo.load_detectors`). A cell already
+every program's final A_d and A_q (`agpo_jax.bonuses.agpo.load_detectors`; with
+`--detectors-every-call` also after each call, `_detectors_evalN.npz`). A cell already
 recorded is skipped, so the grid fills over many calls. A cell that the non-finite guard
 stops is an outcome too: it writes `<task>__<method>.diverged.json` (the guard's message,
 the evals before it, the config and provenance), exits with the message, and is skipped
@@ -126,14 +127,16 @@ def cell_memory(task, method, seeds, steps, overrides, betas=None):
 
 
 def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_budget=None,
-             progress_dir=None, t_start=None, eval_batch=0):
+             progress_dir=None, t_start=None, eval_batch=0, detectors_every_call=False):
     """One vmapped program: `seeds` seeds, or with `betas`, every beta x `seeds` seeds.
 
     It runs agpo_jax.loop: `eval_batch` chunks (0: loop.default_batch) and their evals per
     call. With `progress_dir` it checkpoints after every call (without the env states:
     a resumed cell starts fresh episodes) and resumes from there; with `time_budget`
     (seconds since `t_start`) it stops before a call that would not fit and returns None.
-    The cell's record is written only when all evals are done."""
+    The cell's record is written only when all evals are done. With `detectors_every_call`
+    an AGPO cell also saves every program's detectors after each call (`save_detectors_at`),
+    and its record lists them."""
     import numpy as np
 
     from agpo_jax import loop
@@ -168,8 +171,14 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
               flush=True)
 
     path = cell_path(task, method, results, config.demo.demo_mix, ",".join(map(str, betas or [])))
+    kept = cell.setdefault("detector_snapshots", [])  # [evals done, file]; a resumed cell's too
+
+    def each_call(state, done):
+        if detectors_every_call:
+            kept.append([done, save_detectors_at(path, state, done)])
+
     try:
-        ran = loop.run(program, on_eval=each_eval, checkpointer=saver,
+        ran = loop.run(program, on_eval=each_eval, on_call=each_call, checkpointer=saver,
                        to_save=lambda: ({"cell": cell}, None), time_budget=time_budget,
                        t_start=t_start)
     except loop.Diverged as error:
@@ -184,6 +193,8 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     record["policies"] = save_final_policies(path, config, ran.state, record)
     if config.method == "agpo":
         record["detectors"] = save_final_detectors(path, ran.state)
+    if kept:
+        record["detector_snapshots"] = kept
     write_json(path, record)
     if progress_dir:
         shutil.rmtree(progress_dir, ignore_errors=True)
@@ -278,6 +289,18 @@ def save_final_detectors(path: str, state) -> str:
     from agpo_jax.bonuses import agpo
 
     name = os.path.splitext(os.path.basename(path))[0] + "_detectors.npz"
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    agpo.save_detectors(os.path.join(os.path.dirname(path), name), state.bonus_state)
+    return name
+
+
+def save_detectors_at(path: str, state, evals: int) -> str:
+    """The cell's detectors after `evals` evals (PATH_detectors_evalN.npz, read as the final
+    ones are): A_q is refitted during training, so where the bonus paid at each point of a
+    run is only known from the run. Returns the file's name, relative to the record's folder."""
+    from agpo_jax.bonuses import agpo
+
+    name = os.path.splitext(os.path.basename(path))[0] + f"_detectors_eval{evals}.npz"
     os.makedirs(os.path.dirname(path), exist_ok=True)
     agpo.save_detectors(os.path.join(os.path.dirname(path), name), state.bonus_state)
     return name
@@ -463,6 +486,9 @@ def main(argv=None):
                         help="compile the cell's chunk program and print its device memory "
                              "(arguments, outputs, XLA temporaries) without training: how many "
                              "cells fit on one card at once")
+    parser.add_argument("--detectors-every-call", action="store_true",
+                        help="an AGPO cell also keeps every program's A_d and A_q after each call "
+                             "(PATH_detectors_evalN.npz; after every eval with --eval-batch 1)")
     parser.add_argument("--list", action="store_true")
     parser.add_argument("--plot", action="store_true")
     args = parser.parse_args(argv)
@@ -497,6 +523,8 @@ def main(argv=None):
         parser.error(f"--set: {error}")
     if args.eval_batch < 0:
         parser.error(f"--eval-batch {args.eval_batch}: give a positive count, or 0 for auto")
+    if args.detectors_every_call and not args.method.startswith("agpo"):
+        parser.error(f"--detectors-every-call: {args.method} has no detectors (an agpo method has)")
     if args.demo_mix:
         overrides["demo_mix"] = args.demo_mix
     betas = [float(b) for b in args.beta_sweep.split(",")] if args.beta_sweep else None
@@ -508,7 +536,8 @@ def main(argv=None):
         return memory
     folder = None if args.progress == "none" else (args.progress or progress_folder(path))
     record = run_cell(args.task, args.method, args.seeds, steps, overrides, args.results, betas,
-                      args.time_budget, folder, t_start, args.eval_batch)
+                      args.time_budget, folder, t_start, args.eval_batch,
+                      args.detectors_every_call)
     if record is None:
         return None
     print(f"{args.task} {args.method}: final {record['final_mean']:.1f} ± {record['final_std']:.1f} "

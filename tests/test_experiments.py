@@ -425,6 +425,39 @@ def test_fig5_cell_resumes_across_calls(tmp_path):
     assert not (tmp_path / "cell").exists()  # the finished cell leaves no progress behind
 
 
+def test_an_agpo_cell_keeps_its_detectors_after_each_call(tmp_path):
+    import fig5
+    import numpy as np
+    argv = ["--task", "maze", "--method", "agpo-iforest", "--seeds", "1", "--steps", "640",
+            "--results", str(tmp_path), "--progress", "none", "--eval-batch", "1",
+            "--detectors-every-call"] + TINY + ["--set", "refit_every=1"]
+    record = fig5.main(argv)
+    assert [e for e, _ in record["detector_snapshots"]] == [1, 2]
+    saved = [np.load(tmp_path / name) for _, name in record["detector_snapshots"]]
+    final = np.load(tmp_path / record["detectors"])
+    quality = [k for k in final.files if "quality" in k]
+    # A_q is refitted between the evals, so the two snapshots differ; the last is the final one.
+    assert any(not np.array_equal(saved[0][k], saved[1][k]) for k in quality)
+    assert all(np.array_equal(saved[1][k], final[k]) for k in final.files)
+    with pytest.raises(SystemExit):
+        fig5.main(["--task", "maze", "--method", "ppo", "--detectors-every-call",
+                   "--results", str(tmp_path / "ppo")])
+    # The analysis scores each snapshot's detectors along one coordinate of a state.
+    sys.path.insert(0, os.path.join(ROOT, "experiments", "analysis"))
+    import bonus_over_training
+    xs = (-0.3, 0.0, 0.05, 0.3)
+    result = bonus_over_training.measure(str(tmp_path / "maze__agpo-iforest.json"),
+                                         base=np.zeros(2), index=0, values=xs)
+    rows = result["snapshots"]
+    assert [r["evals"] for r in rows] == [1, 2] and result["detector"] == "iforest"
+    b = np.asarray(rows[1]["factors"]["B"])
+    np.testing.assert_allclose(b, np.multiply(rows[1]["factors"]["A_q"], rows[1]["factors"]["1 - A_d"]),
+                               atol=1e-4)
+    assert b.shape == (1, 4) and rows[0]["factors"]["A_q"] != rows[1]["factors"]["A_q"]
+    np.testing.assert_allclose(rows[1]["edge_minus_centre"], [b[0, [0, 3]].mean() - b[0, [1, 2]].mean()],
+                               atol=1e-4)
+
+
 def test_a_time_budget_leaves_a_dm_control_cell_points_to_stop_at():
     import fig5
     from agpo_jax.loop import default_batch
