@@ -16,7 +16,6 @@ the centre (|x| < 0.1)? Per snapshot and program: each factor at each x, and
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 from typing import Dict, Sequence
@@ -30,6 +29,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from provenance import cpu_provenance, write_json  # noqa: E402
 from demo_likeness import read_agpo_cartpole_record  # noqa: E402
+from final_bonus import load_programs, record_scorer  # noqa: E402
 
 XS = tuple(np.round(np.arange(-0.6, 0.601, 0.05), 2).tolist())
 UPRIGHT_AT_REST = (0.0, 1.0, 0.0, 0.0, 0.0)  # cartpole's [x, cos, sin, x_dot, theta_dot]
@@ -60,26 +60,10 @@ def edge_minus_centre(values: Sequence[float], b: np.ndarray) -> np.ndarray:
 def load_snapshots(record_path: str):
     """(record, config, scores, action size, [(evals, [programs] detectors)]) of a record's
     detector snapshots."""
-    import jax
-
-    from agpo_jax import envs
-    from agpo_jax.bonuses import agpo
-    from agpo_jax.demos import resolve_demos
-    from agpo_jax.resolve import resolve
-
-    with open(record_path) as f:
-        record = json.load(f)
-    config = resolve(record["config"])
-    env = envs.make(config.env)
-    demos = resolve_demos(config, env.observation_size, env.action_size)
-    pairs = np.concatenate([demos.obs, demos.action], axis=1)
-    scores = jax.jit(agpo.make_factor_scores(config, pairs, env.observation_size))
-    lanes = len(record["task_return"][-1])
-    snapshots = []
-    for evals, name in record["detector_snapshots"]:
-        state = agpo.load_detectors(os.path.join(os.path.dirname(record_path), name), config,
-                                    pairs, env.observation_size)
-        snapshots.append((evals, [jax.tree.map(lambda x, k=k: x[k], state) for k in range(lanes)]))
+    record, config, env, pairs, scores = record_scorer(record_path)
+    folder = os.path.dirname(record_path)
+    snapshots = [(evals, load_programs(os.path.join(folder, name), record, config, env, pairs))
+                 for evals, name in record["detector_snapshots"]]
     return record, config, scores, env.action_size, snapshots
 
 

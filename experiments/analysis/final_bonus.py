@@ -60,8 +60,9 @@ def by_region(factors: Dict[str, np.ndarray], region: np.ndarray, live: np.ndarr
     return out
 
 
-def load(record_path: str):
-    """(record, config, factor_scores, [programs] detectors) of an AGPO cell's record."""
+def record_scorer(record_path: str):
+    """(record, config, env, demo pairs, jitted factor scores) of an AGPO cell's record: what
+    scores (s, a, s') under detectors saved from its run (`load_programs`)."""
     import jax
 
     from agpo_jax import envs
@@ -75,12 +76,25 @@ def load(record_path: str):
     env = envs.make(config.env)
     demos = resolve_demos(config, env.observation_size, env.action_size)
     pairs = np.concatenate([demos.obs, demos.action], axis=1)
-    path = os.path.join(os.path.dirname(record_path), record["detectors"])
-    state = agpo.load_detectors(path, config, pairs, env.observation_size)
     scores = jax.jit(agpo.make_factor_scores(config, pairs, env.observation_size))
-    lanes = len(record["task_return"][-1])
-    programs = [jax.tree.map(lambda x: x[k], state) for k in range(lanes)]
-    return record, config, scores, programs
+    return record, config, env, pairs, scores
+
+
+def load_programs(path: str, record, config, env, pairs) -> list:
+    """[programs] the detectors in a file that fig5 saved for the record's cell."""
+    import jax
+
+    from agpo_jax.bonuses import agpo
+
+    state = agpo.load_detectors(path, config, pairs, env.observation_size)
+    return [jax.tree.map(lambda x, k=k: x[k], state) for k in range(len(record["task_return"][-1]))]
+
+
+def load(record_path: str):
+    """(record, config, factor_scores, [programs] detectors) of an AGPO cell's record."""
+    record, config, env, pairs, scores = record_scorer(record_path)
+    path = os.path.join(os.path.dirname(record_path), record["detectors"])
+    return record, config, scores, load_programs(path, record, config, env, pairs)
 
 
 def measure(record_path: str, episodes: int, seed: int) -> Dict:
