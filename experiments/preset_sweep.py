@@ -10,6 +10,7 @@ separate processes, `--jobs` at a time, so several small cells share one GPU.
     python experiments/preset_sweep.py --list
     python experiments/preset_sweep.py --report     # the sweep's table
     python experiments/preset_sweep.py --write      # presets.json and presets.md, curves
+    python experiments/preset_sweep.py --task hopper --sweep runs/sweep   # records elsewhere
 
 The rule that picks a task's preset is fixed here, before the cells run (`choose`):
 the candidate with the highest 5-seed mean final return; a candidate whose mean is
@@ -108,14 +109,14 @@ def candidate_settings(task: str, candidate: str) -> dict:
     return {**undo, **FAMILY[task][candidate]}
 
 
-def fig5_command(task: str, candidate: str, time_budget, progress_root) -> list:
+def fig5_command(task: str, candidate: str, time_budget, progress_root, sweep: str = SWEEP) -> list:
     overrides = candidate_settings(task, candidate)
     sets = []
     for name, value in overrides.items():
         text = ",".join(map(str, value)) if isinstance(value, tuple) else str(value)
         sets += ["--set", f"{name}={text}"]
     cmd = [sys.executable, os.path.join(ROOT, "experiments", "fig5.py"), "--task", task,
-           "--method", "ppo", "--results", os.path.join(SWEEP, candidate)] + sets
+           "--method", "ppo", "--results", os.path.join(sweep, candidate)] + sets
     if time_budget:
         cmd += ["--time-budget", str(time_budget)]
     if progress_root:
@@ -123,10 +124,11 @@ def fig5_command(task: str, candidate: str, time_budget, progress_root) -> list:
     return cmd
 
 
-def run(tasks, candidates, jobs, time_budget, progress_root, log_dir):
-    """Runs the missing cells, `jobs` processes at a time; each cell logs to log_dir."""
+def run(tasks, candidates, jobs, time_budget, progress_root, log_dir, sweep: str = SWEEP):
+    """Runs the cells missing from `sweep`, `jobs` processes at a time; each cell logs to
+    log_dir."""
     queue = [(t, c) for t in tasks for c in FAMILY[t]
-             if (not candidates or c in candidates) and not outcome_path(t, c)]
+             if (not candidates or c in candidates) and not outcome_path(t, c, sweep)]
     os.makedirs(log_dir, exist_ok=True)
     running = []
     t_start = time.time()
@@ -135,7 +137,7 @@ def run(tasks, candidates, jobs, time_budget, progress_root, log_dir):
             task, candidate = queue.pop(0)
             budget = None if time_budget is None else max(30.0, time_budget - (time.time() - t_start))
             log = open(os.path.join(log_dir, f"{task}__{candidate}.log"), "a")
-            proc = subprocess.Popen(fig5_command(task, candidate, budget, progress_root),
+            proc = subprocess.Popen(fig5_command(task, candidate, budget, progress_root, sweep),
                                     stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
             running.append((task, candidate, proc, log))
             print(f"started {task} {candidate}", flush=True)
@@ -145,7 +147,7 @@ def run(tasks, candidates, jobs, time_budget, progress_root, log_dir):
             if proc.poll() is not None:
                 log.close()
                 running.remove(item)
-                path = outcome_path(task, candidate)
+                path = outcome_path(task, candidate, sweep)
                 done = ("not finished" if path is None else
                         "diverged" if path.endswith(".diverged.json") else "recorded")
                 print(f"{task} {candidate}: exit {proc.returncode}, {done} "
@@ -394,7 +396,10 @@ def main(argv=None):
     parser.add_argument("--time-budget", type=float, default=None)
     parser.add_argument("--progress", default=None, metavar="DIR",
                         help="folder for unfinished cells (resumed by the same command)")
-    parser.add_argument("--logs", default=os.path.join(SWEEP, "logs"))
+    parser.add_argument("--logs", default=None, help="default: the sweep's logs/")
+    parser.add_argument("--sweep", default=SWEEP, metavar="DIR",
+                        help="the cells' records (default experiments/results/presets/sweep); "
+                             "--write always reads the default")
     parser.add_argument("--list", action="store_true")
     parser.add_argument("--report", action="store_true")
     parser.add_argument("--write", action="store_true",
@@ -409,12 +414,12 @@ def main(argv=None):
                          f"({', '.join(FAMILY[task])})")
     if args.list:
         for task, candidates in FAMILY.items():
-            done = [c for c in candidates if os.path.exists(record_path(task, c))]
+            done = [c for c in candidates if os.path.exists(record_path(task, c, args.sweep))]
             print(f"{task:20s} done: {', '.join(done) or '-'}; left: "
                   f"{', '.join(c for c in candidates if c not in done) or '-'}")
         return
     if args.report:
-        print(report())
+        print(report(args.sweep))
         return
     if args.write:
         for path in write(os.path.join(ROOT, "experiments", "results")):
@@ -422,7 +427,8 @@ def main(argv=None):
         return
     if not args.task:
         parser.error("give --task (or --list / --report)")
-    run(args.task, args.candidate, args.jobs, args.time_budget, args.progress, args.logs)
+    run(args.task, args.candidate, args.jobs, args.time_budget, args.progress,
+        args.logs or os.path.join(args.sweep, "logs"), args.sweep)
 
 
 if __name__ == "__main__":

@@ -751,6 +751,31 @@ def test_sweep_candidates_run_the_same_settings_whichever_is_shipped():
             assert ran == {**source_preset(task), **changes}, (task, candidate)
 
 
+def test_a_sweep_elsewhere_runs_and_lists_its_own_cells(tmp_path, capsys, monkeypatch):
+    import preset_sweep
+    command = preset_sweep.fig5_command("hopper", "brax", None, None, str(tmp_path))
+    assert command[command.index("--results") + 1] == str(tmp_path / "brax")
+    path = preset_sweep.record_path("hopper", "brax", str(tmp_path))
+    os.makedirs(os.path.dirname(path))
+    open(path, "w").write("{}")
+    started = []
+
+    class Waited(Exception):
+        pass
+
+    def wait(seconds):
+        raise Waited
+
+    monkeypatch.setattr(preset_sweep.subprocess, "Popen", lambda *a, **k: started.append(a[0]))
+    monkeypatch.setattr(preset_sweep.time, "sleep", wait)
+    with pytest.raises(Waited):  # the first cell left to run is started, then the wait
+        preset_sweep.main(["--task", "hopper", "--sweep", str(tmp_path)])
+    assert [c[c.index("--results") + 1] for c in started] == [str(tmp_path / "u1")]
+    assert os.path.isdir(tmp_path / "logs")
+    preset_sweep.main(["--list", "--sweep", str(tmp_path)])
+    assert "hopper               done: brax; left: u1, purejaxrl" in capsys.readouterr().out
+
+
 def test_the_ablation_rule_adopts_only_what_it_says(tmp_path):
     """agpo_ablations.md's rule on hand-made records: better on both choosing tasks, or
     clearly better on one and within one standard error on the other."""
