@@ -150,11 +150,12 @@ def start(trainer, keys, hparams, *, num_evals: int, eval_batch: int = 1, in_axe
     chunks = jax.vmap(functools.partial(trainer.step, batch=eval_batch), in_axes=in_axes)
     t0 = time.time()
     restoring = resume and checkpointer is not None and checkpointer.latest() is not None
+    # A run saved at its end steps no env and calls nothing again: it restores without fresh
+    # episodes (the env fields stay empty) and compiles no step, since on an MJX task an env
+    # reset of thousands of envs and the compile each cost minutes and buy nothing.
+    ended = restoring and checkpointer.latest() >= num_evals
     done, meta = 0, {}
     if restoring:
-        # A run saved at its end steps no env again: it restores without fresh episodes
-        # (the env fields stay empty), since an MJX reset of thousands of envs costs minutes.
-        ended = checkpointer.latest() >= num_evals
         fresh = (jax.eval_shape(init, keys, hparams) if checkpointer.env_states or ended
                  else jax.jit(init)(keys, hparams))
         state, extras, meta = checkpointer.restore(fresh, extras, report,
@@ -163,10 +164,7 @@ def start(trainer, keys, hparams, *, num_evals: int, eval_batch: int = 1, in_axe
     else:
         state = jax.jit(init)(keys, hparams)
     state = place(state)
-    # A run restored at its end has nothing left to call; compiling its step would cost
-    # minutes on an MJX task and buy nothing.
-    call = (None if done >= num_evals
-            else jax.jit(chunks, donate_argnums=0).lower(state, hparams).compile())
+    call = None if ended else jax.jit(chunks, donate_argnums=0).lower(state, hparams).compile()
     jax.block_until_ready(state)
     return Program(call, state, hparams, eval_batch, num_evals, done, meta,
                    extras, time.time() - t0)

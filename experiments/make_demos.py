@@ -154,20 +154,23 @@ def train_snapshots(config, env, seeds, log, time_budget, t_start, progress_path
         log(f"step {step:>11,}  {seeds * step / max(evaluation.train_s, 1e-9):>10,.0f} "
             f"steps/s  eval {' '.join(f'{r:9.1f}' for r in returns)}  mean {returns.mean():9.1f}")
 
-    meta.setdefault("calls", []).append(dict(call_info or {}, evals=[program.done, program.done]))
-
-    def to_save():
-        meta["calls"][-1]["evals"][1] = len(meta["rows"])
-        return {"demos": meta}, kept
-
-    ran = loop.run_or_exit(program, on_eval=each_eval, checkpointer=saver, to_save=to_save,
-                           time_budget=time_budget, t_start=t_start)
-    to_save()
+    meta.setdefault("calls", []).append(dict(call_info or {}, first_eval=program.done))
+    ran = loop.run_or_exit(program, on_eval=each_eval, checkpointer=saver,
+                           to_save=lambda: ({"demos": meta}, kept), time_budget=time_budget,
+                           t_start=t_start)
     if ran.out_of_time:
         log(f"stopping training after {ran.done} evals: the time budget of {time_budget} s is near")
     snapshots = [jax.tree.map(lambda x, e=e: x[e], kept) for e in range(ran.done)]
     return snapshots, meta["rows"], meta["compile_s"], ran.train_s, dict(
-        resumed=program.done > 0, complete=ran.complete, calls=meta["calls"])
+        resumed=program.done > 0, complete=ran.complete, calls=_call_spans(meta["calls"], ran.done))
+
+
+def _call_spans(calls: list, done: int) -> list:
+    """Each training call's {device, date, commit} with the evals it ran, [first, end): a
+    call ends where the next one resumed, the last where the run stands now."""
+    ends = [c["first_eval"] for c in calls[1:]] + [done]
+    return [dict({k: v for k, v in c.items() if k != "first_eval"}, evals=[c["first_eval"], end])
+            for c, end in zip(calls, ends)]
 
 
 def choose_for_targets(eval_returns: np.ndarray, targets, also_returns=()):

@@ -43,17 +43,20 @@ def grid_scores(scores, programs: Sequence, base: Sequence[float], index: int,
     obs = np.tile(np.asarray(base, np.float32), (len(values), 1))
     obs[:, index] = values
     action = np.zeros((len(values), action_size), np.float32)
-    quality, demo_like = zip(*[(np.asarray(q), np.asarray(d)) for q, d in
-                               (scores(state, obs, action, obs) for state in programs)])
-    quality, demo_like = np.stack(quality), np.stack(demo_like)
+    factors = [scores(state, obs, action, obs) for state in programs]  # (A_q, 1 - A_d) each
+    quality, demo_like = (np.stack([np.asarray(f[i]) for f in factors]) for i in (0, 1))
     return {"A_q": quality, "1 - A_d": demo_like, "B": quality * demo_like}
+
+
+def centre_and_edge(values: Sequence[float]):
+    """Boolean masks over `values`: the centre's grid points and the edge's."""
+    x = np.abs(np.asarray(values))
+    return (x >= CENTRE[0]) & (x < CENTRE[1]), (x > EDGE[0]) & (x <= EDGE[1])
 
 
 def edge_minus_centre(values: Sequence[float], b: np.ndarray) -> np.ndarray:
     """[programs] B's mean over the edge's grid points less its mean over the centre's."""
-    x = np.abs(np.asarray(values))
-    centre = (x >= CENTRE[0]) & (x < CENTRE[1])
-    edge = (x > EDGE[0]) & (x <= EDGE[1])
+    centre, edge = centre_and_edge(values)
     return b[:, edge].mean(axis=1) - b[:, centre].mean(axis=1)
 
 
@@ -82,8 +85,7 @@ def measure(record_path: str, base=UPRIGHT_AT_REST, index: int = 0, values=XS) -
 def table(result: Dict) -> str:
     lines = ["| env steps | B at the centre (mean over programs) | B at the edge | edge − centre, "
              "per program |", "|---:|---:|---:|---|"]
-    x = np.abs(np.asarray(result["x"]))
-    centre, edge = (x < CENTRE[1]), (x > EDGE[0]) & (x <= EDGE[1])
+    centre, edge = centre_and_edge(result["x"])
     for row in result["snapshots"]:
         b = np.asarray(row["factors"]["B"])
         per = ", ".join(f"{d:+.3f}" for d in row["edge_minus_centre"])
