@@ -1001,6 +1001,11 @@ def test_motion_tells_balancing_from_swinging_through(tmp_path, capsys):
     with pytest.raises(SystemExit):
         motion.main([str(maze)])
     assert "holds maze policies; this reads cartpole motion only" in capsys.readouterr().err
+    record = tmp_path / "cell.json"  # a fig5 record where the policies were meant
+    record.write_text("{}")
+    with pytest.raises(SystemExit):
+        motion.main([str(record)])
+    assert "cell.json: not a source-policy file" in capsys.readouterr().err
     assert motion.labels(["a/x/p.npz", "a/y/p.npz"]) == {"a/x/p.npz": "x/p.npz", "a/y/p.npz": "y/p.npz"}
     assert motion.labels(["a/x/p.npz"]) == {"a/x/p.npz": "p.npz"}
 

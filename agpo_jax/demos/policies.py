@@ -76,8 +76,11 @@ def save_policies(path: str, header: Dict[str, Any], params: Sequence[Any],
 def read_header(path: str) -> Dict[str, Any]:
     if not os.path.exists(path):
         raise DemoError(f"{path}: no such source-policy file")
-    with np.load(path, allow_pickle=False) as data:
-        return json.loads(str(data["header"]))
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return json.loads(str(data["header"]))
+    except (OSError, ValueError, KeyError) as error:  # not an npz, or an npz of other arrays
+        raise DemoError(f"{path}: not a source-policy file (an .npz with a header)") from error
 
 
 def load_policy(path: str, source: int = 0) -> SourcePolicy:

@@ -196,7 +196,10 @@ def check_policy_files(parser, paths, task: str, what: str) -> None:
     for path in paths:
         if not os.path.exists(path):
             parser.error(f"{path} does not exist")
-        env = policies.read_header(path)["env"]
+        try:
+            env = policies.read_header(path)["env"]
+        except policies.DemoError as error:
+            parser.error(str(error))
         if not env.startswith(task):
             parser.error(f"{path} holds {env} policies; this reads {what} only")
 
