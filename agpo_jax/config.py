@@ -45,6 +45,14 @@ QUALITY_BUFFERS = ("ring", "reservoir")
 # at that value loads without it; any other value is refused by name.
 REMOVED = {"bonus_in_rollout": False, "detector_unroll": False, "solver_iterations": 0,
            "ls_iterations": 0}
+# Settings added since records were first written, at the value that is the behaviour
+# before them: a record's config without one ran at that value (`with_added`).
+ADDED = {"anneal_learning_rate": False}
+
+
+def with_added(flat: Dict[str, Any]) -> Dict[str, Any]:
+    """A record's flat config with every setting it predates at its earlier behaviour."""
+    return {**ADDED, **flat}
 
 
 def traced(default):
@@ -80,6 +88,10 @@ class PPOConfig:
     # reward gives no counter-gradient (experiments/results/entropy.md).
     entropy_estimator: str = "resample"
     normalize_advantages: bool = True  # per minibatch (PPO's usual); false: raw advantages
+    # PureJaxRL's anneal_lr: the step size falls linearly over the run, from learning_rate at
+    # the first update to learning_rate / N at the last of its N (num_updates). Off: constant,
+    # as in Brax's PPO.
+    anneal_learning_rate: bool = False
     learning_rate: float = traced(3e-4)
     discounting: float = traced(0.99)
     gae_lambda: float = traced(0.95)
@@ -214,6 +226,11 @@ class TrainConfig:
     def updates_per_eval(self) -> int:
         total_updates = max(1, self.total_steps // self.steps_per_update)
         return max(1, total_updates // self.num_evals)
+
+    @property
+    def num_updates(self) -> int:
+        """The updates a whole run makes (num_evals chunks of updates_per_eval)."""
+        return self.updates_per_eval * self.num_evals
 
     @property
     def steps_per_eval(self) -> int:

@@ -309,6 +309,7 @@ def _comparable(value):
 def also_record(path: str, task: str, config) -> dict:
     """The fig5 record of an earlier PPO cell whose final policies may be sources of this
     run's pool, with "policies_file" added; ValueError names what does not fit."""
+    from agpo_jax.config import with_added
     try:
         with open(path) as f:
             record = json.load(f)
@@ -319,7 +320,7 @@ def also_record(path: str, task: str, config) -> dict:
     if (record.get("task"), record.get("method")) != (task, "ppo"):
         raise ValueError(f"is a {record.get('method')} cell on {record.get('task')}, not PPO "
                          f"on {task}")
-    theirs, differ = record.get("config") or {}, []
+    theirs, differ = with_added(record.get("config") or {}), []
     for name in _settings_that_match():
         if name not in theirs:
             differ.append(f"{name} not recorded")

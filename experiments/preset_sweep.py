@@ -71,6 +71,13 @@ FINGER_ROUND2 = {
     # PureJaxRL's settings whole, which lifted hopper from Brax's plateau.
     "purejaxrl": PUREJAXRL,
 }
+# Round 2's wide networks passed 800 at some eval in every seed and fell back between evals
+# (9 of 45 eval-to-eval steps down by more than 200; experiments/RESULTS.md). A step size
+# that falls over the run (PureJaxRL's anneal_lr) is the change tried against that.
+FINGER_ROUND3 = {
+    "u1w_anneal": dict(FINGER_ROUND2["u1w"], anneal_learning_rate=True),
+    "u1_anneal": dict(DMC["u1"], anneal_learning_rate=True),
+}
 SWIMMER_ROUND2 = {
     # The discount of the RL Baselines3 Zoo's PPO for Swimmer (gamma 0.9999; its other
     # settings are SB3's defaults). Tried because the swimmer's reward is a slow forward
@@ -78,7 +85,7 @@ SWIMMER_ROUND2 = {
     "purejaxrl_g9999": dict(PUREJAXRL, discounting=0.9999),
     "brax_g9999": dict(discounting=0.9999),
 }
-ROUNDS = {"cartpole_swingup": [DMC], "finger_spin": [DMC, FINGER_ROUND2],
+ROUNDS = {"cartpole_swingup": [DMC], "finger_spin": [DMC, FINGER_ROUND2, FINGER_ROUND3],
           "hopper": [LOCOMOTION], "walker2d": [LOCOMOTION], "swimmer": [LOCOMOTION, SWIMMER_ROUND2],
           "reacher": [LOCOMOTION], "halfcheetah": [LOCOMOTION]}
 FAMILY = {task: {c: s for r in rounds for c, s in r.items()} for task, rounds in ROUNDS.items()}
@@ -324,9 +331,10 @@ def chosen_records() -> dict:
 def same_ppo(a: dict, b: dict) -> bool:
     """Whether two records' flat configs train PPO alike: every setting but the task and
     the bonuses' own (AGPO, POfD, RND, BC and demo fields, which PPO's cell ignores)."""
-    from agpo_jax.config import FIELDS
+    from agpo_jax.config import FIELDS, with_added
     own = {name for name, (group, _) in FIELDS.items() if group not in (None, "ppo")}
     own |= {"env", "bonus_scale"}
+    a, b = with_added(a), with_added(b)
     return {k: v for k, v in a.items() if k not in own} == {k: v for k, v in b.items() if k not in own}
 
 
@@ -414,8 +422,10 @@ def main(argv=None):
                          f"({', '.join(FAMILY[task])})")
     if args.list:
         for task, candidates in FAMILY.items():
-            done = [c for c in candidates if os.path.exists(record_path(task, c, args.sweep))]
-            print(f"{task:20s} done: {', '.join(done) or '-'}; left: "
+            done = [c for c in candidates if outcome_path(task, c, args.sweep)]
+            named = [c if os.path.exists(record_path(task, c, args.sweep)) else f"{c} (diverged)"
+                     for c in done]
+            print(f"{task:20s} done: {', '.join(named) or '-'}; left: "
                   f"{', '.join(c for c in candidates if c not in done) or '-'}")
         return
     if args.report:

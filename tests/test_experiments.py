@@ -208,6 +208,16 @@ def test_another_cells_policies_join_the_candidates_only_at_the_same_settings(tm
         make_demos.also_record(other, "maze", config)
     with pytest.raises(ValueError, match="not PPO on hopper"):
         make_demos.also_record(good, "hopper", config)
+    # A record made before a setting existed ran at its earlier behaviour (config.ADDED).
+    with open(good) as f:
+        older = json.load(f)
+    del older["config"]["anneal_learning_rate"]
+    with open(good, "w") as f:
+        json.dump(older, f)
+    assert make_demos.also_record(good, "maze", config)
+    annealed = _also_cell(tmp_path / "anneal", config, [-3.0], anneal_learning_rate=True)
+    with pytest.raises(ValueError, match="anneal_learning_rate True against False"):
+        make_demos.also_record(annealed, "maze", config)
     # The candidates' ids: this run's (eval, seed), then ("also", i), nearest first.
     returns = np.array([[0.0, 5.0], [10.0, 30.0]])
     chosen = make_demos.choose_for_targets(returns, [100.0, 29.0, 20.0, 0.0], also_returns=[90.0, 21.0])
@@ -710,7 +720,7 @@ def test_shipped_presets_are_the_sweeps_recorded_choices():
     # presets.json names, per swept task, the candidate the rule chose; the preset that
     # agpo_jax ships must train with that cell's recorded settings.
     import preset_sweep
-    from agpo_jax.config import TrainConfig
+    from agpo_jax.config import TrainConfig, with_added
     from agpo_jax.presets import preset
     with open(os.path.join(preset_sweep.ROOT, "experiments", "results", "presets.json")) as f:
         entries = json.load(f)
@@ -723,7 +733,7 @@ def test_shipped_presets_are_the_sweeps_recorded_choices():
         shipped = TrainConfig(**{**preset(task), "env": task})
         for key in sorted(keys):
             value = shipped.get(key)
-            recorded = rec["config"][key]
+            recorded = with_added(rec["config"])[key]
             assert (list(value) if isinstance(value, tuple) else value) == recorded, (task, key)
 
 
@@ -774,6 +784,11 @@ def test_a_sweep_elsewhere_runs_and_lists_its_own_cells(tmp_path, capsys, monkey
     assert os.path.isdir(tmp_path / "logs")
     preset_sweep.main(["--list", "--sweep", str(tmp_path)])
     assert "hopper               done: brax; left: u1, purejaxrl" in capsys.readouterr().out
+    diverged = preset_sweep.diverged_path(preset_sweep.record_path("hopper", "u1", str(tmp_path)))
+    os.makedirs(os.path.dirname(diverged))
+    open(diverged, "w").write("{}")
+    preset_sweep.main(["--list", "--sweep", str(tmp_path)])
+    assert "hopper               done: brax, u1 (diverged); left: purejaxrl" in capsys.readouterr().out
 
 
 def test_the_ablation_rule_adopts_only_what_it_says(tmp_path):
@@ -1140,7 +1155,7 @@ def test_reacher_terms_splits_the_return_and_reads_only_reacher_files(capsys):
 
 def test_a_later_round_of_candidates_joins_the_choice_only_when_complete(tmp_path):
     import preset_sweep
-    task, (first, second) = "finger_spin", preset_sweep.ROUNDS["finger_spin"]
+    task, (first, second, *_) = "finger_spin", preset_sweep.ROUNDS["finger_spin"]
     config = dict(num_envs=2048, batch_size=256, num_minibatches=8, unroll_length=30)
 
     def record(candidate, mean):

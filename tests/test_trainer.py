@@ -249,6 +249,22 @@ def test_gradient_clipping_is_optional_and_brax_presets_turn_it_off():
                            np.asarray(runs[1e-3]["train/value_loss"]))
 
 
+def test_an_annealed_step_size_falls_linearly_over_the_run():
+    # PureJaxRL's anneal_lr: update k of the run's N steps at learning_rate * (1 - k / N).
+    from agpo_jax.trainer import ppo
+
+    config = small_config(env="maze", anneal_learning_rate=True)
+    hparams, n = config.hparams(), config.num_updates
+    assert n == config.updates_per_eval * config.num_evals == 10
+    rates = [float(ppo.annealed(config, hparams, jnp.asarray(k)).learning_rate) for k in (0, n - 1)]
+    np.testing.assert_allclose(rates, [3e-4, 3e-4 / n], rtol=1e-6)
+    assert ppo.annealed(small_config(env="maze"), hparams, jnp.asarray(n - 1)) is hparams
+    key = jax.random.PRNGKey(0)
+    losses = [np.asarray(jax.jit(make_train(c, envs.make("maze")).train)(key, c.hparams())[1]
+                         ["train/value_loss"]) for c in (small_config(env="maze"), config)]
+    assert not np.allclose(*losses)
+
+
 def test_mujoco_presets_use_braxs_loss_unless_swept_to_purejaxrls():
     # The settings with which our PPO reached Brax's halfcheetah reference (ppo_vs_brax.md).
     brax_loss = dict(policy_init_scale=1.0, advantage_estimator="brax", gae_per_minibatch=True,

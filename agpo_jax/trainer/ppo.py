@@ -141,6 +141,15 @@ def chunk_metrics(metrics: Dict[str, jax.Array]) -> Dict[str, jax.Array]:
     return metrics
 
 
+def annealed(config: TrainConfig, hparams: HParams, update_step: jax.Array) -> HParams:
+    """hparams with the step size of update `update_step` (0-based) of the run: unchanged,
+    or with anneal_learning_rate scaled by 1 - update_step / num_updates."""
+    if not config.ppo.anneal_learning_rate:
+        return hparams
+    remaining = 1.0 - update_step.astype(jnp.float32) / config.num_updates
+    return hparams.replace(learning_rate=hparams.learning_rate * remaining)
+
+
 def make_update(config: TrainConfig, parts: Parts, bonus: Bonus) -> Callable:
     """(state, hparams) -> (state, metrics): one update, Algorithm 1's loop body."""
 
@@ -157,7 +166,8 @@ def make_update(config: TrainConfig, parts: Parts, bonus: Bonus) -> Callable:
         obs_stats = (normalizer.update(state.obs_stats, data.obs)
                      if config.ppo.normalize_observations else state.obs_stats)
         params, opt_state, metrics = parts.learn(state.params, state.opt_state, obs_stats, data,
-                                                 hparams, key_epochs)
+                                                 annealed(config, hparams, state.update_step),
+                                                 key_epochs)
         metrics.update(rollout_metrics)
         metrics.update(bonus_metrics)
         metrics.update({"bonus/mean": data.bonus.mean(), "bonus/std": data.bonus.std(),
