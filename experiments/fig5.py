@@ -7,7 +7,7 @@ device, the GPU-minutes, the command and the commit; and beside it
 `<task>__<method>_policies.npz`, every program's final policy
 (`agpo_jax.demos.policies.load_policy(file, k)`), and for AGPO `<task>__<method>_detectors.npz`,
 every program's final A_d and A_q (`agpo_jax.bonuses.agpo.load_detectors`; with
-`--detectors-every-call` also after each call, `_detectors_evalN.npz`). A cell already
+`--detectors-every-call` also after each call but the last, `_detectors_evalN.npz`). A cell already
 recorded is skipped, so the grid fills over many calls. A cell that the non-finite guard
 stops is an outcome too: it writes `<task>__<method>.diverged.json` (the guard's message,
 the evals before it, the config and provenance), exits with the message, and is skipped
@@ -174,8 +174,9 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
     kept = cell.setdefault("detector_snapshots", [])  # [evals done, file]; a resumed cell's too
 
     def each_call(state, done):
-        if detectors_every_call:
-            kept.append([done, save_detectors_at(path, state, done)])
+        if detectors_every_call:  # the last call's are the final detectors, saved once below
+            kept.append([done, final_detectors_name(path) if done == config.num_evals
+                         else save_detectors_at(path, state, done)])
 
     try:
         ran = loop.run(program, on_eval=each_eval, on_call=each_call, checkpointer=saver,
@@ -288,10 +289,14 @@ def save_final_detectors(path: str, state) -> str:
     the file's name, relative to the record's folder."""
     from agpo_jax.bonuses import agpo
 
-    name = os.path.splitext(os.path.basename(path))[0] + "_detectors.npz"
+    name = final_detectors_name(path)
     os.makedirs(os.path.dirname(path), exist_ok=True)
     agpo.save_detectors(os.path.join(os.path.dirname(path), name), state.bonus_state)
     return name
+
+
+def final_detectors_name(path: str) -> str:
+    return os.path.splitext(os.path.basename(path))[0] + "_detectors.npz"
 
 
 def save_detectors_at(path: str, state, evals: int) -> str:

@@ -449,6 +449,9 @@ def test_an_agpo_cell_keeps_its_detectors_after_each_call(tmp_path):
     # A_q is refitted between the evals, so the two snapshots differ; the last is the final one.
     assert any(not np.array_equal(saved[0][k], saved[1][k]) for k in quality)
     assert all(np.array_equal(saved[1][k], final[k]) for k in final.files)
+    assert record["detector_snapshots"][-1][1] == record["detectors"]  # not saved twice
+    assert sorted(p.name for p in tmp_path.glob("*_detectors*.npz")) == [
+        "maze__agpo-iforest_detectors.npz", "maze__agpo-iforest_detectors_eval1.npz"]
     with pytest.raises(SystemExit):
         fig5.main(["--task", "maze", "--method", "ppo", "--detectors-every-call",
                    "--results", str(tmp_path / "ppo")])
