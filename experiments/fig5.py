@@ -175,7 +175,7 @@ def run_cell(task, method, seeds, steps, overrides, results, betas=None, time_bu
 
     def each_call(state, done):
         if detectors_every_call:  # the last call's are the final detectors, saved once below
-            kept.append([done, final_detectors_name(path) if done == config.num_evals
+            kept.append([done, detectors_name(path) if done == config.num_evals
                          else save_detectors_at(path, state, done)])
 
     try:
@@ -287,25 +287,25 @@ def save_final_detectors(path: str, state) -> str:
     (PATH_detectors.npz; `agpo_jax.bonuses.agpo.load_detectors` reads it): A_q depends on
     the states a run visited, so only the run can say what it scored at the end. Returns
     the file's name, relative to the record's folder."""
-    from agpo_jax.bonuses import agpo
-
-    name = final_detectors_name(path)
-    os.makedirs(os.path.dirname(path), exist_ok=True)
-    agpo.save_detectors(os.path.join(os.path.dirname(path), name), state.bonus_state)
-    return name
-
-
-def final_detectors_name(path: str) -> str:
-    return os.path.splitext(os.path.basename(path))[0] + "_detectors.npz"
+    return _save_detectors(path, state, "")
 
 
 def save_detectors_at(path: str, state, evals: int) -> str:
     """The cell's detectors after `evals` evals (PATH_detectors_evalN.npz, read as the final
     ones are): A_q is refitted during training, so where the bonus paid at each point of a
     run is only known from the run. Returns the file's name, relative to the record's folder."""
+    return _save_detectors(path, state, f"_eval{evals}")
+
+
+def detectors_name(path: str, suffix: str = "") -> str:
+    """PATH_detectors{suffix}.npz's name: the final detectors' with no suffix."""
+    return os.path.splitext(os.path.basename(path))[0] + f"_detectors{suffix}.npz"
+
+
+def _save_detectors(path: str, state, suffix: str) -> str:
     from agpo_jax.bonuses import agpo
 
-    name = os.path.splitext(os.path.basename(path))[0] + f"_detectors_eval{evals}.npz"
+    name = detectors_name(path, suffix)
     os.makedirs(os.path.dirname(path), exist_ok=True)
     agpo.save_detectors(os.path.join(os.path.dirname(path), name), state.bonus_state)
     return name
