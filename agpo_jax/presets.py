@@ -92,10 +92,15 @@ SOURCES.update(cartpole_swingup=dict(_PLAYGROUND_DMC), cartpole_swingup_sparse=d
 PRESETS["cartpole_swingup"] = dict(SOURCES["cartpole_swingup"], batch_size=512, num_minibatches=16)
 PRESETS["cartpole_swingup_sparse"] = dict(PRESETS["cartpole_swingup"])
 # Finger spin with 16x more updates in the budget (batch 256, 8 minibatches: 61,440 env steps
-# per update instead of 983,040, 321 updates in 20M steps), chosen by the same rule from four
-# candidates at the resampled entropy: 650 +- 93 against 462 +- 32 for Playground's settings
-# (experiments/results/presets.md); short of the 800 target.
-PRESETS["finger_spin"] = dict(SOURCES["finger_spin"], batch_size=256, num_minibatches=8)
+# per update instead of 983,040, 321 updates in 20M steps), PureJaxRL's 256 x 256 networks for
+# the policy and the value, and PureJaxRL's linear anneal of the step size over the run
+# (anneal_lr), chosen by the same rule from eight candidates in three rounds: 884 +- 90 against
+# 650 +- 93 for the 16x updates alone, 622 +- 255 with the wide networks but a fixed step size
+# (whose seeds passed 800 and fell back between evals) and 462 +- 32 for Playground's settings
+# (experiments/results/presets.md).
+PRESETS["finger_spin"] = dict(SOURCES["finger_spin"], batch_size=256, num_minibatches=8,
+                              policy_hidden=(256, 256), value_hidden=(256, 256),
+                              anneal_learning_rate=True)
 # PureJaxRL's PPO for MuJoCo (purejaxrl/ppo_continuous_action.py, whose config trains
 # hopper): 2048 envs x 10 steps per update (20,480 env steps: 961 updates in the 20M budget),
 # 4 epochs of 32 minibatches, lr 3e-4, discount 0.99, GAE lambda 0.95, clip 0.2, no entropy
