@@ -63,7 +63,8 @@ PRESETS: Dict[str, Dict[str, Any]] = {
 # MuJoCo Playground's tuned Brax PPO config for DM Control
 # (mujoco_playground/config/dm_control_suite_params.py, brax_ppo_config): unroll 30,
 # 32 minibatches, 16 epochs, discount 0.995 (0.95 for FingerSpin), lr 1e-3, entropy 1e-2,
-# reward scaling 10, 2048 envs, batch 1024; Brax's optimiser as above (it sets no max_grad_norm).
+# reward scaling 10, 2048 envs, batch 1024; Brax's optimiser as above (it sets no max_grad_norm)
+# at a constant step size.
 # These keep our own advantages and init (TrainConfig's defaults), not _BRAX_LOSS: on the
 # CPU cartpole check (this preset scaled to 256 envs, 2 seeds, 5.9M steps) ours reached 430
 # and Brax's loss 255 (ppo_vs_brax.md). That check, the candidates below and the shipped
@@ -74,7 +75,7 @@ _PLAYGROUND_DMC = dict(
     discounting=0.995, learning_rate=1e-3, entropy_cost=1e-2, reward_scaling=10.0,
     normalize_observations=True, policy_hidden=(32, 32, 32, 32), value_hidden=(256,) * 5,
     num_evals=10, num_eval_envs=128, total_steps=20_000_000, clip_epsilon=0.3,
-    max_grad_norm=0.0, adam_eps=1e-8,
+    max_grad_norm=0.0, adam_eps=1e-8, anneal_learning_rate=False,
     n_trees=100, sample_size=256, buffer_size=65_536, buffer_insert=8_192, refit_every=5,
     bonus_scale=0.1,
 )

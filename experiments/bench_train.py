@@ -35,7 +35,7 @@ import subprocess
 import sys
 import time
 
-from provenance import command, commit, device_kind
+from provenance import command, commit, device_kind, run_header
 
 ROWS = ("raw", "brax_ppo", "ppo", "agpo_if", "agpo_svm", "agpo_if_5")
 
@@ -377,7 +377,9 @@ def _write(results, args, device):
         with open(args.out, "w") as f:
             f.write(table)
         with open(os.path.splitext(args.out)[0] + ".json", "w") as f:
-            json.dump({"device": device, "results": results, "argv": sys.argv[1:]}, f, indent=2)
+            json.dump({"device": device, **run_header("experiments/bench_train.py", None),
+                       "env": args.env, "steps": args.steps, "settings": args.set,
+                       "results": results, "argv": sys.argv[1:]}, f, indent=2)
 
 
 if __name__ == "__main__":

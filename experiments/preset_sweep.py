@@ -42,6 +42,9 @@ SWEEP = os.path.join(ROOT, "experiments", "results", "presets", "sweep")
 # then; experiments/results/entropy.md). A task takes its choice from SWEEP once all its
 # candidates are recorded there, else from here.
 ARCHIVE = os.path.join(ROOT, "experiments", "results", "presets", "sweep_rollout")
+# bench_train.py's records of one shipped preset's 5-seed PPO row alone on a card
+# (`--rows ppo_5 --out BENCH/<task>.md`): what a cell costs without other runs beside it.
+BENCH = os.path.join(ROOT, "experiments", "results", "bench", "presets")
 
 # Candidates change the sample regime first: env steps per update
 # (num_envs x unroll_length x batch_size x num_minibatches / num_envs), then epochs.
@@ -285,12 +288,42 @@ def markdown(entries: dict) -> str:
     for task, e in entries.items():
         lines.append(f"| {task} | {e['candidate']} | {e['sweep']} | {e['steps_per_update']:,} | "
                      f"{_num(e['return_mean'])} ± {_num(e['return_std'])} |")
+    lines += ["", "## A cell's cost alone", "", *cost_lines(entries)]
     left = [t for t in list(FAMILY) + list(DENSE_OF) if t not in entries]
     if left:
         lines += ["", "Not chosen yet (a round of candidates, or the dense task's choice, is not",
                   "all recorded), so shipped with the settings their comments in",
                   f"`agpo_jax/presets.py` cite: {', '.join(left)}."]
     return "\n".join(lines) + "\n"
+
+
+def cost_lines(entries: dict) -> list:
+    """The shipped presets' benches (BENCH/<task>.json): env steps/s of 5 seeds on one card
+    with nothing beside them, and the GPU-minutes of a 5-seed cell at that rate (compile,
+    then every seed's budget, evals included)."""
+    lines = ["`python experiments/bench_train.py --env TASK --rows ppo_5 --steps 2000000 --out",
+             "experiments/results/bench/presets/TASK.md` (2M env steps a seed, one eval; env steps/s",
+             "over all five seeds, the eval counted). Cell minutes: compile + 5 × budget / rate.",
+             "Settings changed: the bench's `--set`, over the preset at its commit.", "",
+             "| task | env steps/s | training steps/s | compile s | cell minutes | card | commit | settings changed |",
+             "|---|---:|---:|---:|---:|---|---|---|"]
+    for task, e in entries.items():
+        path = os.path.join(BENCH, f"{task}.json")
+        if not os.path.exists(path):
+            continue
+        with open(path) as f:
+            bench = json.load(f)
+        row = bench["results"].get("ppo_5", {})
+        if "steps_per_s" not in row:
+            continue
+        minutes = (row["compile_s"] + row["seeds"] * e["env_steps"] / row["steps_per_s"]) / 60
+        lines.append(f"| {task} | {row['steps_per_s']:,.0f} | {row['train_steps_per_s']:,.0f} | "
+                     f"{row['compile_s']:.0f} | {minutes:.1f} | {bench['device']} | {bench['commit']} | "
+                     f"{', '.join(bench.get('settings', [])) or '–'} |")
+    missing = [t for t in entries if not os.path.exists(os.path.join(BENCH, f"{t}.json"))]
+    if missing:
+        lines += ["", f"Not benched alone: {', '.join(missing)}."]
+    return lines
 
 
 def sweep_of(task: str) -> str:

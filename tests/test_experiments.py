@@ -69,6 +69,10 @@ def test_bench_train_tiny_runs(tmp_path):
     assert "batched" in table  # the eval_batch row's note
     assert "failed" not in table
     assert "ms per update: rollout" in table
+    with open(tmp_path / "bench.json") as f:  # the record carries where it came from
+        record = json.load(f)
+    assert {"device", "date", "commit", "command", "env", "steps", "settings"} <= set(record)
+    assert record["command"].startswith("python experiments/bench_train.py --tiny")
 
 
 def test_bench_train_row_cut_off_keeps_where_it_was():
@@ -740,6 +744,23 @@ def test_shipped_presets_are_the_sweeps_recorded_choices():
             assert (list(value) if isinstance(value, tuple) else value) == recorded, (task, key)
 
 
+def test_presets_md_gives_a_benched_cells_minutes_alone(tmp_path, monkeypatch):
+    import preset_sweep
+    monkeypatch.setattr(preset_sweep, "BENCH", str(tmp_path))
+    bench = {"device": "card", "commit": "abc1234", "settings": ["anneal_learning_rate=true"],
+             "results": {"ppo_5": {"steps_per_s": 500_000.0, "train_steps_per_s": 600_000.0,
+                                   "compile_s": 60.0, "seeds": 5}}}
+    (tmp_path / "hopper.json").write_text(json.dumps(bench))
+    (tmp_path / "reacher.json").write_text(json.dumps({"device": "card", "commit": "abc1234",
+                                                       "results": {"ppo_5": {"error": "timed out"}}}))
+    entries = {"hopper": {"env_steps": 20_000_000}, "reacher": {"env_steps": 10_000_000},
+               "swimmer": {"env_steps": 20_000_000}}
+    text = "\n".join(preset_sweep.cost_lines(entries))
+    # 60 s + 5 x 20M / 500k = 260 s
+    assert "| hopper | 500,000 | 600,000 | 60 | 4.3 | card | abc1234 | anneal_learning_rate=true |" in text
+    assert "| reacher |" not in text and "Not benched alone: swimmer." in text
+
+
 def test_a_sparse_tasks_ppo_cell_counts_only_at_its_dense_tasks_ppo_settings():
     import preset_sweep
     from agpo_jax.config import TrainConfig
@@ -948,6 +969,33 @@ def test_targets_reads_both_measures_and_refuses_bad_folders(tmp_path, capsys):
         targets.main(["--task", "task", "--agpo", str(tmp_path / "none"), "--contenders",
                       str(tmp_path / "c"), "--source1", "1"])
     assert "is not a folder" in capsys.readouterr().err
+
+
+def test_targets_compares_demo_learners_of_one_pool_only(tmp_path, capsys):
+    """A later --contenders folder's record replaces an earlier one's; records that learned
+    from two demo pools stop the script with a line that names them."""
+    sys.path.insert(0, os.path.join(ROOT, "experiments", "analysis"))
+    import targets
+
+    def cell(folder, method, finals, pool=None):
+        folder.mkdir(exist_ok=True)
+        record = {"method": method, "task_return": [finals],
+                  "demos": pool and {"file": f"{pool}.npz", "sha256": pool * 8}}
+        (folder / f"task__{method}.json").write_text(json.dumps(record))
+
+    cell(tmp_path / "old", "ppo", [0.0, 2.0])
+    cell(tmp_path / "old", "pofd", [0.0, 0.0], pool="dense")
+    cell(tmp_path / "new", "pofd", [4.0, 4.0], pool="sparse")
+    cell(tmp_path / "a", "agpo-iforest", [8.0, 8.0], pool="sparse")
+    args = ["--task", "task", "--agpo", str(tmp_path / "a"), "--source1", "10"]
+    targets.main(args + ["--contenders", str(tmp_path / "old"), "--contenders", str(tmp_path / "new")])
+    out = capsys.readouterr().out
+    assert "Demo pool: sparse.npz (sha256 sparsesparse)." in out
+    assert "| pofd | 4.0 ± 0.0 |" in out and "| agpo-iforest − pofd | final | +4.0 (0.0) | clear |" in out
+    with pytest.raises(SystemExit):
+        targets.main(args + ["--contenders", str(tmp_path / "old")])
+    err = capsys.readouterr().err
+    assert "different demo pools (agpo-iforest: sparse.npz (sparsesparse); pofd: dense.npz" in err
 
 
 def test_eval_swings_counts_collapses_from_eval_to_eval(tmp_path, capsys):

@@ -4,6 +4,11 @@
         --agpo "experiments/results/agpo_ablations_u4/cartpole_swingup_sparse/SETTING" \\
         --contenders experiments/results/contenders_u4 --source1 716.7
 
+`--contenders` repeats: a later folder's record of a method replaces an earlier one's (PPO
+and RND, which learn from no demos, from one folder; the demo learners at another pool from
+the next). Every record that learns from demos must name the same pool (the content hash in
+its `demos`), or the script stops: a table that mixes two pools compares two experiments.
+
 One row per method: the final deterministic eval (mean ± std over seeds, and the seeds
 above `--reached`), the runs that found the reward (more than 10% of some chunk's training
 episodes rewarded), the training rollouts' episode return and rewarded share in the last
@@ -49,13 +54,27 @@ def summary(record: dict, reached: float) -> dict:
     share = _chunks(record, "train/rewarded_episode_share", len(final))
     found = int((np.nan_to_num(share, nan=0.0) > FOUND).any(0).sum())
     return dict(final=final, train=train, reached=int((final > reached).sum()), seeds=len(final),
-                found=found, rewarded=share[-1])
+                found=found, rewarded=share[-1], pool=pool_of(record))
+
+
+def pool_of(record: dict):
+    """The demo pool a record learned from ((file, sha256)), None for a method without demos."""
+    demos = record.get("demos")
+    return (demos.get("file"), demos.get("sha256")) if demos else None
+
+
+def mixed_pools(cells: Dict[str, dict]) -> str:
+    """'' when every demo learner's runs name one pool, else which method names which."""
+    named = {m: c["pool"] for m, c in cells.items() if c["pool"]}
+    if len({sha for _, sha in named.values()}) <= 1:
+        return ""
+    return "; ".join(f"{m}: {f} ({sha[:12]})" for m, (f, sha) in sorted(named.items()))
 
 
 def pooled(a: dict, b: dict) -> dict:
-    """One method's runs from two summaries."""
+    """One method's runs from two summaries (of one demo pool: main checks it)."""
     return dict(**{k: np.concatenate([a[k], b[k]]) for k in ("final", "train", "rewarded")},
-                **{k: a[k] + b[k] for k in ("reached", "seeds", "found")})
+                **{k: a[k] + b[k] for k in ("reached", "seeds", "found")}, pool=a["pool"])
 
 
 def load(folders, task: str, reached: float) -> Dict[str, dict]:
@@ -93,7 +112,9 @@ def _stat(x: np.ndarray) -> str:
 
 
 def table(cells: Dict[str, dict], source1: float) -> str:
-    lines = ["| method | final eval | runs at the reward (final) | runs that found it (training) "
+    pools = {c["pool"] for c in cells.values() if c["pool"]}
+    lines = [f"Demo pool: {f} (sha256 {sha[:12]}).\n" for f, sha in pools]
+    lines += ["| method | final eval | runs at the reward (final) | runs that found it (training) "
              "| training return, last chunk | rewarded episodes, last chunk | share of Source 1 |",
              "|---|---:|---:|---:|---:|---:|---:|"]
     for method in CONTENDERS + AGPO:
@@ -114,8 +135,9 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--task", required=True)
     parser.add_argument("--agpo", required=True, metavar="DIR", help="folder of AGPO's records")
-    parser.add_argument("--contenders", required=True, metavar="DIR",
-                        help="folder of the contenders' records")
+    parser.add_argument("--contenders", required=True, action="append", metavar="DIR",
+                        help="folder of the contenders' records (repeatable: a later folder's "
+                             "record of a method replaces an earlier one's)")
     parser.add_argument("--source1", type=float, required=True,
                         help="Source 1's return on the task (the share's denominator)")
     parser.add_argument("--reached", type=float, default=0.0,
@@ -123,7 +145,7 @@ def main(argv=None) -> None:
     parser.add_argument("--pool", action="append", default=[], metavar="FILE",
                         help="a record whose every program joins its method's runs")
     args = parser.parse_args(argv)
-    for folder in (args.agpo, args.contenders):
+    for folder in (args.agpo, *args.contenders):
         if not os.path.isdir(folder):
             parser.error(f"{folder} is not a folder")
     for path in args.pool:
@@ -131,15 +153,22 @@ def main(argv=None) -> None:
             parser.error(f"--pool {path}: no such record")
     if args.source1 == 0:
         parser.error("--source1 must not be 0")
-    cells = load([args.contenders, args.agpo], args.task, args.reached)
+    cells = load([*args.contenders, args.agpo], args.task, args.reached)
     if not cells:
         parser.error(f"no {args.task}__*.json records in {args.agpo} or {args.contenders}")
     for path in args.pool:
         with open(path) as f:
             record = json.load(f)
         more = summary(record, args.reached)
-        cells[record["method"]] = pooled(cells[record["method"]], more) \
-            if record["method"] in cells else more
+        if record["method"] in cells:
+            if cells[record["method"]]["pool"] != more["pool"]:
+                parser.error(f"--pool {path} learned from another demo pool than its method's cell")
+            more = pooled(cells[record["method"]], more)
+        cells[record["method"]] = more
+    mixed = mixed_pools(cells)
+    if mixed:
+        parser.error(f"the records learned from different demo pools ({mixed}); "
+                     "give folders of one pool")
     print(table(cells, args.source1))
 
 
