@@ -29,6 +29,22 @@ import numpy as np
 from provenance import device_kind, run_header
 
 
+def save_scatter_png(fig, path: str, dpi: int = 110) -> None:
+    """Writes a scatter figure as a 256-colour PNG: tens of thousands of points in a
+    continuous colour map make a full-colour PNG three times the size, for a figure that
+    reads the same (the figures are committed beside their records)."""
+    import io
+
+    from PIL import Image
+
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi)
+    buffer.seek(0)
+    image = Image.open(buffer).convert("RGB")
+    image.quantize(colors=256, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE).save(
+        path, optimize=True)
+
+
 def provenance(argv):
     return run_header("experiments/bonus_analysis.py", argv)
 
@@ -142,7 +158,7 @@ def fig3(args):
     axes[2].set_title(f"(c) states by score (rank corr. with return {rho:.2f})")
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    fig.savefig(args.out + ".png", dpi=110)
+    save_scatter_png(fig, args.out + ".png")
     by_source = {f"Source {k + 1}": dict(mean_return=float(returns[sources == k].mean()),
                                          mean_score=float(per_traj[sources == k].mean()))
                  for k in range(int(sources.max()) + 1)}
@@ -207,7 +223,7 @@ def fig4(args):
     fig.suptitle(f"{args.task}: does the bonus see quality? (PCA of (s, a), darker = higher)")
     fig.tight_layout()
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    fig.savefig(args.out + ".png", dpi=110)
+    save_scatter_png(fig, args.out + ".png")
     by_source = {f"Source {k + 1}": dict(mean_return=float(returns[sources == k].mean()),
                                          mean_density=float(mean_density[sources == k].mean()),
                                          mean_bonus=float(mean_bonus[sources == k].mean()))

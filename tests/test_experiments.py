@@ -268,7 +268,9 @@ def test_fig3_maze_score_ranks_trajectories_by_quality(tmp_path):
     record = bonus_analysis.main(["fig3", "--per-source", "5", "--trees", "50",
                                   "--out", str(tmp_path / "fig3")])
     assert record["spearman_return_vs_mean_score"] > 0.5  # the paper's Fig. 3 claim
-    assert (tmp_path / "fig3.png").exists()
+    from PIL import Image
+    with Image.open(tmp_path / "fig3.png") as image:  # written with a 256-colour palette
+        assert image.mode == "P" and image.size[0] > 1000
 
 
 def test_fig4_on_the_maze_reweighting_moves_the_bonus_towards_quality(tmp_path):
