@@ -817,7 +817,7 @@ def test_a_sweep_elsewhere_runs_and_lists_its_own_cells(tmp_path, capsys, monkey
     assert "hopper               done: brax, u1 (diverged); left: purejaxrl" in capsys.readouterr().out
 
 
-def test_the_ablation_rule_adopts_only_what_it_says(tmp_path):
+def test_the_ablation_rule_adopts_only_what_it_says(tmp_path, capsys):
     """agpo_ablations.md's rule on hand-made records: better on both choosing tasks, or
     clearly better on one and within one standard error on the other."""
     sys.path.insert(0, os.path.join(ROOT, "experiments", "analysis"))
@@ -855,6 +855,15 @@ def test_the_ablation_rule_adopts_only_what_it_says(tmp_path):
                              "--stand-in", "hopper=both"])
     with pytest.raises(ValueError, match="no record of"):
         decide("absent")
+    # Each task's cells in its own folder: the cartpole ones moved elsewhere read the same.
+    moved = tmp_path / "elsewhere"
+    moved.mkdir()
+    os.rename(tmp_path / "cartpole_swingup_sparse", moved / "cartpole_swingup_sparse")
+    records = {"maze": str(tmp_path), "cartpole_swingup_sparse": str(moved)}
+    assert ablation_table.decide("base", "one", records)[0]
+    ablation_table.main(["--decide", "base", "mixed", "--records", str(tmp_path),
+                         "--records-of", f"cartpole_swingup_sparse={moved}"])
+    assert "cartpole_swingup_sparse: mixed - base = -3.00 (s.e. 0.40)" in capsys.readouterr().out
 
 
 def test_the_beta_rule_compares_each_pair_with_the_shipped_cells(tmp_path, capsys):

@@ -90,18 +90,19 @@ def papers_side(alternative: str) -> bool:
     return PAPERS.get(name) == value
 
 
-def decide(base: str, alternative: str, records: str = RECORDS, stand_in=None):
+def decide(base: str, alternative: str, records=RECORDS, stand_in=None):
     """The rule, fixed before the runs: the alternative replaces the base if it is better
     on both choosing tasks, or better on one by more than one standard error of the
     difference and within one standard error on the other. Otherwise the simpler option:
-    the paper's where the switch is one of ours (PAPERS), else the base. `stand_in`
-    ({task: setting}) reads another setting's cells for the alternative on that task,
-    where the two run the same program. Returns (adopt, per-task (difference, standard
-    error))."""
+    the paper's where the switch is one of ours (PAPERS), else the base. `records`: one
+    folder, or {task: folder}. `stand_in` ({task: setting}) reads another setting's cells
+    for the alternative on that task, where the two run the same program. Returns (adopt,
+    per-task (difference, standard error))."""
     diffs = {}
     for task in CHOOSING_TASKS:
         cells = (stand_in or {}).get(task, alternative)
-        (a, se_a), (b, se_b) = score(task, cells, records), score(task, base, records)
+        folder = records[task] if isinstance(records, dict) else records
+        (a, se_a), (b, se_b) = score(task, cells, folder), score(task, base, folder)
         diffs[task] = (a - b, float(np.hypot(se_a, se_b)))
     (d1, se1), (d2, se2) = diffs.values()
     better, worse = _wins(d1, se1, d2, se2), _wins(-d1, se1, -d2, se2)
@@ -187,15 +188,16 @@ def main(argv=None):
                         help="apply the rule to BASE's β x normalisation programs against the "
                              "shipped pair, on the choosing tasks")
     parser.add_argument("--records-of", action="append", default=[], metavar="TASK=DIR",
-                        help="with --decide-beta: TASK's records are in DIR (else --records)")
+                        help="with --decide or --decide-beta: TASK's records are in DIR "
+                             "(else --records)")
     args = parser.parse_args(argv)
+    records = {task: args.records for task in CHOOSING_TASKS}
+    for item in args.records_of:
+        task, _, folder = item.partition("=")
+        if task not in records:
+            parser.error(f"--records-of: {task} is not a choosing task ({', '.join(CHOOSING_TASKS)})")
+        records[task] = folder
     if args.decide_beta:
-        records = {task: args.records for task in CHOOSING_TASKS}
-        for item in args.records_of:
-            task, _, folder = item.partition("=")
-            if task not in records:
-                parser.error(f"--records-of: {task} is not a choosing task ({', '.join(CHOOSING_TASKS)})")
-            records[task] = folder
         try:
             _print_beta_decision(args.decide_beta, records)
         except ValueError as error:
@@ -208,7 +210,7 @@ def main(argv=None):
             parser.error(f"--stand-in: {unknown[0]} is not a choosing task "
                          f"({', '.join(CHOOSING_TASKS)})")
         try:
-            adopt, diffs = decide(*args.decide, records=args.records, stand_in=stand_in)
+            adopt, diffs = decide(*args.decide, records=records, stand_in=stand_in)
         except ValueError as error:
             parser.error(str(error))
         for task, (d, se) in diffs.items():
