@@ -307,9 +307,11 @@ def cost_lines(entries: dict) -> list:
              "Settings changed: the bench's `--set`, over the preset at its commit.", "",
              "| task | env steps/s | training steps/s | compile s | cell minutes | card | commit | settings changed |",
              "|---|---:|---:|---:|---:|---|---|---|"]
+    missing = []
     for task, e in entries.items():
         path = os.path.join(BENCH, f"{task}.json")
         if not os.path.exists(path):
+            missing.append(task)
             continue
         with open(path) as f:
             bench = json.load(f)
@@ -320,7 +322,6 @@ def cost_lines(entries: dict) -> list:
         lines.append(f"| {task} | {row['steps_per_s']:,.0f} | {row['train_steps_per_s']:,.0f} | "
                      f"{row['compile_s']:.0f} | {minutes:.1f} | {bench['device']} | {bench['commit']} | "
                      f"{', '.join(bench.get('settings', [])) or '–'} |")
-    missing = [t for t in entries if not os.path.exists(os.path.join(BENCH, f"{t}.json"))]
     if missing:
         lines += ["", f"Not benched alone: {', '.join(missing)}."]
     return lines

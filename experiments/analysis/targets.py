@@ -54,27 +54,28 @@ def summary(record: dict, reached: float) -> dict:
     share = _chunks(record, "train/rewarded_episode_share", len(final))
     found = int((np.nan_to_num(share, nan=0.0) > FOUND).any(0).sum())
     return dict(final=final, train=train, reached=int((final > reached).sum()), seeds=len(final),
-                found=found, rewarded=share[-1], pool=pool_of(record))
+                found=found, rewarded=share[-1], pools=pools_of(record))
 
 
-def pool_of(record: dict):
-    """The demo pool a record learned from ((file, sha256)), None for a method without demos."""
+def pools_of(record: dict) -> frozenset:
+    """The demo pools a record learned from, as (file, sha256): none for a method without demos."""
     demos = record.get("demos")
-    return (demos.get("file"), demos.get("sha256")) if demos else None
+    return frozenset({(demos.get("file"), demos.get("sha256"))} if demos else ())
 
 
 def mixed_pools(cells: Dict[str, dict]) -> str:
-    """'' when every demo learner's runs name one pool, else which method names which."""
-    named = {m: c["pool"] for m, c in cells.items() if c["pool"]}
-    if len({sha for _, sha in named.values()}) <= 1:
+    """'' when every run that learned from demos names one pool, else which method names which."""
+    if len({sha for c in cells.values() for _, sha in c["pools"]}) <= 1:
         return ""
-    return "; ".join(f"{m}: {f} ({sha[:12]})" for m, (f, sha) in sorted(named.items()))
+    return "; ".join(f"{m}: " + ", ".join(f"{f} ({sha[:12]})" for f, sha in sorted(c["pools"]))
+                     for m, c in sorted(cells.items()) if c["pools"])
 
 
 def pooled(a: dict, b: dict) -> dict:
-    """One method's runs from two summaries (of one demo pool: main checks it)."""
+    """One method's runs from two summaries."""
     return dict(**{k: np.concatenate([a[k], b[k]]) for k in ("final", "train", "rewarded")},
-                **{k: a[k] + b[k] for k in ("reached", "seeds", "found")}, pool=a["pool"])
+                **{k: a[k] + b[k] for k in ("reached", "seeds", "found")},
+                pools=a["pools"] | b["pools"])
 
 
 def load(folders, task: str, reached: float) -> Dict[str, dict]:
@@ -112,8 +113,8 @@ def _stat(x: np.ndarray) -> str:
 
 
 def table(cells: Dict[str, dict], source1: float) -> str:
-    pools = {c["pool"] for c in cells.values() if c["pool"]}
-    lines = [f"Demo pool: {f} (sha256 {sha[:12]}).\n" for f, sha in pools]
+    pools = set().union(*(c["pools"] for c in cells.values()))
+    lines = [f"Demo pool: {f} (sha256 {sha[:12]}).\n" for f, sha in sorted(pools)]
     lines += ["| method | final eval | runs at the reward (final) | runs that found it (training) "
              "| training return, last chunk | rewarded episodes, last chunk | share of Source 1 |",
              "|---|---:|---:|---:|---:|---:|---:|"]
@@ -155,16 +156,13 @@ def main(argv=None) -> None:
         parser.error("--source1 must not be 0")
     cells = load([*args.contenders, args.agpo], args.task, args.reached)
     if not cells:
-        parser.error(f"no {args.task}__*.json records in {args.agpo} or {args.contenders}")
+        parser.error(f"no {args.task}__*.json records in {args.agpo} or {', '.join(args.contenders)}")
     for path in args.pool:
         with open(path) as f:
             record = json.load(f)
         more = summary(record, args.reached)
-        if record["method"] in cells:
-            if cells[record["method"]]["pool"] != more["pool"]:
-                parser.error(f"--pool {path} learned from another demo pool than its method's cell")
-            more = pooled(cells[record["method"]], more)
-        cells[record["method"]] = more
+        cells[record["method"]] = pooled(cells[record["method"]], more) \
+            if record["method"] in cells else more
     mixed = mixed_pools(cells)
     if mixed:
         parser.error(f"the records learned from different demo pools ({mixed}); "
