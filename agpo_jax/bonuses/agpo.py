@@ -29,17 +29,21 @@ experiments/results/agpo_ablations.md; the README lists the same):
 - Standardised inputs (ours): needed by the one-class SVM's kernel.
 - D_q holds `buffer_size` next-states, a uniform sample (a reservoir) of every state
   visited, `buffer_insert` offered per update; the paper's D_q holds them all.
-  `quality_buffer=ring` keeps the latest instead (ours): the ablations found no difference
-  beyond the seeds' spread, and the rule gives the tie to the paper.
+  `quality_buffer=ring` keeps the latest instead (ours): no difference beyond the seeds'
+  spread at Playground's 20-update cartpole preset, and from the shipped defaults it loses
+  on the maze (-3.73, s.e. 2.09).
 - D_q is emptied after the warm-up fit, as Algorithm 1, line 7 does; `keep_warmup_rows=true`
-  (ours) keeps those rows: no difference beyond the seeds' spread (maze +0.01, s.e. 2.61;
-  cartpole -0.11, s.e. 13.73), and the rule gives the tie to the paper.
+  (ours) keeps those rows: no difference beyond the seeds' spread (from the shipped
+  defaults at the shipped presets: maze -0.02, s.e. 2.49; sparse cartpole -55.8, s.e.
+  111.9), and the rule gives the tie to the paper.
 - A_q is refitted every `refit_every` updates (5; the paper names no cadence);
   `refit_every_steps` counts env steps instead. A refit after every update raised sparse
-  cartpole at 20 updates a run (+38.3, s.e. 15.5) but lost on the maze (-5.0, s.e. 1.8),
-  so the rule kept 5.
-- A_d reads the standardised (s, a), in which |a| dominates (`demo_action_weight`,
-  `demo_inputs=state` are the alternatives).
+  cartpole at 20 updates a run (+38.3, s.e. 15.5) but lost on the maze (-5.0, s.e. 1.8;
+  the same from the shipped defaults), so the rule kept 5.
+- A_d reads the standardised (s, a), in which |a| dominates, as Eq. 8 has it. From the
+  shipped defaults, A_d on s alone (`demo_inputs=state`) ties (maze -1.22, s.e. 2.50; sparse
+  cartpole -41.5, s.e. 104.1) and a reduced action weight (`demo_action_weight=0.3`) loses
+  on the maze (-2.47, s.e. 2.37), so (s, a) at full weight stays.
 - PPO normalises advantages per minibatch, so with a zero reward the update barely depends
   on beta (`normalize_advantages=false` is the alternative). On sparse cartpole at its
   preset, raw advantages lost at every beta in 0.01-1 (for normalised, 25 runs each:
