@@ -98,11 +98,11 @@ def decide(base: str, alternative: str, records=RECORDS, stand_in=None):
     folder, or {task: folder}. `stand_in` ({task: setting}) reads another setting's cells
     for the alternative on that task, where the two run the same program. Returns (adopt,
     per-task (difference, standard error))."""
+    folders = records if isinstance(records, dict) else dict.fromkeys(CHOOSING_TASKS, records)
     diffs = {}
     for task in CHOOSING_TASKS:
         cells = (stand_in or {}).get(task, alternative)
-        folder = records[task] if isinstance(records, dict) else records
-        (a, se_a), (b, se_b) = score(task, cells, folder), score(task, base, folder)
+        (a, se_a), (b, se_b) = score(task, cells, folders[task]), score(task, base, folders[task])
         diffs[task] = (a - b, float(np.hypot(se_a, se_b)))
     (d1, se1), (d2, se2) = diffs.values()
     better, worse = _wins(d1, se1, d2, se2), _wins(-d1, se1, -d2, se2)
@@ -191,7 +191,7 @@ def main(argv=None):
                         help="with --decide or --decide-beta: TASK's records are in DIR "
                              "(else --records)")
     args = parser.parse_args(argv)
-    records = {task: args.records for task in CHOOSING_TASKS}
+    records = dict.fromkeys(CHOOSING_TASKS, args.records)
     for item in args.records_of:
         task, _, folder = item.partition("=")
         if task not in records:

@@ -160,9 +160,8 @@ def main(argv=None) -> None:
     for path in args.pool:
         with open(path) as f:
             record = json.load(f)
-        more = summary(record, args.reached)
-        cells[record["method"]] = pooled(cells[record["method"]], more) \
-            if record["method"] in cells else more
+        method, more = record["method"], summary(record, args.reached)
+        cells[method] = pooled(cells[method], more) if method in cells else more
     mixed = mixed_pools(cells)
     if mixed:
         parser.error(f"the records learned from different demo pools ({mixed}); "
